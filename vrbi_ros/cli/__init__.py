@@ -1,0 +1,1 @@
+"""The ``vrbi`` command and its subcommands."""

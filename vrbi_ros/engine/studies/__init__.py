@@ -1,0 +1,1 @@
+"""Studies built on the engine: the bridge under ground motion, simulations, maps."""
