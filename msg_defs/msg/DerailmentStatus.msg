@@ -1,0 +1,18 @@
+# Latched summary of the derailment safety of the run (publish with transient_local durability).
+# Published when the status changes; seq counts status changes.
+# Level constants are those of WheelsetSafety (LEVEL_SAFE=0, LEVEL_POSSIBLE_DERAILMENT=1, LEVEL_DERAILMENT=2).
+
+uint8 LEVEL_SAFE = 0                  # YQ below the possible-derailment threshold
+uint8 LEVEL_POSSIBLE_DERAILMENT = 1   # YQ above the possible-derailment threshold
+uint8 LEVEL_DERAILMENT = 2            # YQ above the derailment threshold
+
+builtin_interfaces/Time stamp   # [s, ns] simulation time when max_yq occurred
+float64 time_s                  # [s] simulation time when max_yq occurred (same instant as stamp)
+uint8 level                     # [-] worst LEVEL_* seen so far
+float64 max_yq                  # [-] largest YQ of any wheelset so far (dimensionless)
+uint32 car                      # [-] car of the wheelset with max_yq, from 0 at the head of the train
+uint32 wheelset                 # [-] wheelset (within the car) with max_yq, from 0 at the head of the car
+float64 current_time_s          # [s] simulation time at which this status was published
+bool jump_detected              # [-] true once any wheel's vertical force V <= 0 was seen (wheel lift / jump)
+uint64 seq                      # [-] sequence number of status changes, consecutive from 0
+string run_id                   # [-] identifier of the run (see RunInfo.run_id)

@@ -1,0 +1,13 @@
+# Description of the run (latched: publish once with transient_local durability).
+
+string run_id             # [-] unique identifier of the run
+string scenario           # [-] scenario name (config/scenarios)
+string record             # [-] ground-motion record name (config/ground_motions)
+float64 pga_lateral_gal   # [gal] = [cm/s^2] peak ground acceleration, lateral (y) component, as scaled for the run
+float64 pga_vertical_gal  # [gal] = [cm/s^2] peak ground acceleration, vertical (z) component (0 if direction is "lateral")
+float64 speed_kmh         # [km/h] train speed
+uint32 cars               # [-] number of cars in the train
+float64 dt_s              # [s] integration time step
+float64 duration_s        # [s] simulated duration
+string software_version   # [-] vrbi_ros version that produced the run
+string direction          # [-] excitation direction: "lateral" or "bidirectional"

@@ -1,0 +1,23 @@
+# Derailment safety indices per wheelset at one simulation step.
+# Array index orders are those of ContactForces:
+#   per wheelset (yq, level):  index = car * wheelsets_per_car + wheelset
+#   per wheel (syq):           index = ((car * wheelsets_per_car + wheelset) * 2 + side), side 0 left, 1 right
+#   car and wheelset counted from 0 at the head of the train.
+
+uint8 LEVEL_SAFE = 0                  # YQ below the possible-derailment threshold
+uint8 LEVEL_POSSIBLE_DERAILMENT = 1   # YQ above the possible-derailment threshold
+uint8 LEVEL_DERAILMENT = 2            # YQ above the derailment threshold
+
+uint64 seq                      # [-] sample counter, consecutive from 0 (a gap = a lost message)
+builtin_interfaces/Time stamp   # [s, ns] simulation time of the sample
+float64 time_s                  # [s] simulation time of the sample (same instant as stamp)
+
+uint32 cars                     # [-] number of cars in the train
+uint32 wheelsets_per_car        # [-] wheelsets per car (4)
+
+float64[] yq                    # [-] derailment index YQ per wheelset (dimensionless), index car*wheelsets_per_car+wheelset
+float64[] syq                   # [-] per-wheel index (dimensionless), index order of ContactForces
+uint8[] level                   # [-] per-wheelset safety level, one of the LEVEL_* constants
+
+float64 max_yq_so_far           # [-] largest YQ of any wheelset since the start of the run
+uint8 worst_level_so_far        # [-] worst LEVEL_* seen since the start of the run

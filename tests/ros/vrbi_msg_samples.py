@@ -1,0 +1,161 @@
+"""Deterministic, fully populated samples of every vrbi_msgs message, and a field-by-field compare.
+
+Shared by the in-process tests and by the publisher subprocess (dds_publisher.py), so both
+sides build bit-identical messages.  Every field of every sample differs from its default
+(tests check this), so a round trip that drops or mixes up a field is caught.
+"""
+
+from __future__ import annotations
+
+import array
+from pathlib import Path
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Vector3
+
+from vrbi_msgs.msg import (BridgeState, ContactForces, DerailmentStatus, EndOfStream,
+                           GroundMotion, RunInfo, WheelsetSafety)
+
+MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "msg"
+
+MESSAGE_TYPES = {cls.__name__: cls for cls in (
+    GroundMotion, ContactForces, WheelsetSafety, DerailmentStatus, BridgeState, RunInfo,
+    EndOfStream)}
+
+CARS = 3
+WHEELSETS = 4
+
+
+def stamp_of(time_s: float) -> Time:
+    sec = int(time_s)
+    return Time(sec=sec, nanosec=int(round((time_s - sec) * 1e9)))
+
+
+def wheel_index(car: int, wheelset: int, side: int, wheelsets_per_car: int = WHEELSETS) -> int:
+    """Documented index order of the per-wheel arrays (ContactForces, WheelsetSafety.syq)."""
+    return (car * wheelsets_per_car + wheelset) * 2 + side
+
+
+def wheelset_index(car: int, wheelset: int, wheelsets_per_car: int = WHEELSETS) -> int:
+    return car * wheelsets_per_car + wheelset
+
+
+def ground_motion(seq: int = 41) -> GroundMotion:
+    t = 1.0 + 0.005 * seq + 0.0005
+    return GroundMotion(
+        seq=seq, stamp=stamp_of(t), time_s=t,
+        acceleration=Vector3(x=0.125 + seq, y=-2.5, z=9.80665e-1),
+        velocity=Vector3(x=-0.0625, y=0.3125, z=-1e-3),
+        displacement=Vector3(x=1e-4, y=-0.04375, z=7.5e-3))
+
+
+def contact_forces() -> ContactForces:
+    n_wheels = CARS * WHEELSETS * 2
+    vertical = [0.0] * n_wheels
+    lateral = [0.0] * n_wheels
+    for car in range(CARS):
+        for ws in range(WHEELSETS):
+            for side in range(2):
+                i = wheel_index(car, ws, side)
+                vertical[i] = 70e3 + 1000.0 * car + 100.0 * ws + 10.0 * side + 0.5
+                lateral[i] = (-1.0) ** side * (5e3 + 1000.0 * car + 100.0 * ws) + 0.25
+    vertical[wheel_index(2, 3, 1)] = -12.5                      # an unloaded (lifted) wheel
+    positions = [100.0 - 25.0 * car - {0: 2.5, 1: 5.0, 2: 20.0, 3: 22.5}[ws]
+                 for car in range(CARS) for ws in range(WHEELSETS)]
+    return ContactForces(
+        seq=2**40 + 7, stamp=stamp_of(12.345678901), time_s=12.345678901,
+        cars=CARS, wheelsets_per_car=WHEELSETS,
+        vertical_force_n=vertical, lateral_force_n=lateral, wheelset_position_m=positions)
+
+
+def wheelset_safety() -> WheelsetSafety:
+    n_ws = CARS * WHEELSETS
+    return WheelsetSafety(
+        seq=123456, stamp=stamp_of(3.25), time_s=3.25,
+        cars=CARS, wheelsets_per_car=WHEELSETS,
+        yq=[0.05 * i + 0.01 for i in range(n_ws)],
+        syq=[0.025 * i - 0.3 for i in range(2 * n_ws)],
+        level=array.array("B", [i % 3 for i in range(n_ws)]),
+        max_yq_so_far=0.61, worst_level_so_far=WheelsetSafety.LEVEL_DERAILMENT)
+
+
+def derailment_status() -> DerailmentStatus:
+    return DerailmentStatus(
+        stamp=stamp_of(7.5), time_s=7.5, level=DerailmentStatus.LEVEL_POSSIBLE_DERAILMENT,
+        max_yq=0.4375, car=2, wheelset=3, current_time_s=9.0, jump_detected=True, seq=5,
+        run_id="run-2024-01-01T00:00:00Z-é")
+
+
+def bridge_state() -> BridgeState:
+    return BridgeState(
+        seq=999, stamp=stamp_of(1.0625), time_s=1.0625,
+        midspan_displacement=Vector3(x=1e-5, y=-0.012, z=-0.0035),
+        midspan_acceleration=Vector3(x=0.01, y=1.75, z=-0.5),
+        midspan_torsion_rad=-2.5e-4, midspan_torsion_acceleration_radps2=0.0125,
+        max_ballast_relative_displacement_m=0.0123,
+        max_ballast_lateral_relative_displacement_m=0.011,
+        max_ballast_vertical_relative_displacement_m=0.0042)
+
+
+def run_info() -> RunInfo:
+    return RunInfo(
+        run_id="0f3c9a", scenario="shinkansen_box_girder", record="kobe_jma_1995",
+        pga_lateral_gal=818.0, pga_vertical_gal=332.5, speed_kmh=270.0, cars=CARS,
+        dt_s=5e-4, duration_s=20.0, software_version="0.1.0", direction="bidirectional")
+
+
+def end_of_stream() -> EndOfStream:
+    return EndOfStream(stamp=stamp_of(20.0005), time_s=20.0005, last_seq=39999, total_count=40000,
+                       topic="/vrbi/ground_motion", reason="completed")
+
+
+def samples() -> dict:
+    """One fully populated message of every type, by type name."""
+    return {
+        "GroundMotion": ground_motion(),
+        "ContactForces": contact_forces(),
+        "WheelsetSafety": wheelset_safety(),
+        "DerailmentStatus": derailment_status(),
+        "BridgeState": bridge_state(),
+        "RunInfo": run_info(),
+        "EndOfStream": end_of_stream(),
+    }
+
+
+def is_message(value) -> bool:
+    return hasattr(type(value), "get_fields_and_field_types")
+
+
+def assert_msg_equal(a, b, path: str = "") -> None:
+    """Field-by-field equality (recursing into nested messages, element-wise for arrays)."""
+    assert type(a) is type(b), f"{path or 'message'}: {type(a).__name__} != {type(b).__name__}"
+    for field in type(a).get_fields_and_field_types():
+        va, vb = getattr(a, field), getattr(b, field)
+        where = f"{path}.{field}" if path else field
+        if is_message(va):
+            assert_msg_equal(va, vb, where)
+        elif isinstance(va, (array.array, list, tuple)):
+            assert type(va) is type(vb), f"{where}: {type(va)} != {type(vb)}"
+            assert len(va) == len(vb), f"{where}: length {len(va)} != {len(vb)}"
+            for i, (ea, eb) in enumerate(zip(va, vb)):
+                if is_message(ea):
+                    assert_msg_equal(ea, eb, f"{where}[{i}]")
+                else:
+                    assert ea == eb, f"{where}[{i}]: {ea!r} != {eb!r}"
+        else:
+            assert type(va) is type(vb) and va == vb, f"{where}: {va!r} != {vb!r}"
+    assert a == b, f"{path or type(a).__name__}: generated __eq__ disagrees"
+
+
+def fields_equal_to_default(msg, path: str = "") -> list[str]:
+    """Fields (dotted paths) of ``msg`` still at their default value."""
+    default = type(msg)()
+    out = []
+    for field in type(msg).get_fields_and_field_types():
+        value, dflt = getattr(msg, field), getattr(default, field)
+        where = f"{path}.{field}" if path else field
+        if is_message(value):
+            out += fields_equal_to_default(value, where)
+        elif value == dflt:
+            out.append(where)
+    return out
