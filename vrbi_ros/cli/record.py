@@ -1,0 +1,159 @@
+"""``vrbi record``: list the bundled records, plot or export a processed ground motion.
+
+- ``vrbi record list [--json]``
+- ``vrbi record show NAME_OR_PATH --pga GAL --out FIG.png [--json] ...``: rows acceleration,
+  velocity, displacement, one column per component, peaks marked (Yang & Wu 2002, Fig. 3-6).
+- ``vrbi record export NAME_OR_PATH --pga GAL --out FILE.csv [--json] ...``: the processed
+  motion in SI, engine frame (x along the track, y up, z lateral).
+
+PGA is given in gal here (the edge); the engine works in m/s^2.  Output files are written to a
+temporary file beside the target and renamed over it, so none is ever left half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from vrbi_ros.cli.common import GAL, atomic_path, print_json
+from vrbi_ros.engine import config as cfg
+from vrbi_ros.engine.motion import AXIS, GroundMotion, ProcessingConfig, process_record
+from vrbi_ros.engine.records import FORMATS, UNITS, load_record, registry
+
+CSV_HEADER = "time_s,acc_x,acc_y,acc_z,vel_x,vel_y,vel_z,disp_x,disp_y,disp_z"
+
+
+def add_parser(subparsers) -> None:
+    """Register ``record`` and its actions ``list``, ``show``, ``export``."""
+    parser = subparsers.add_parser("record", help="ground-motion records: list, plot, export",
+                                   description="List the bundled ground-motion records; plot or export a processed motion.")
+    actions = parser.add_subparsers(dest="action", metavar="ACTION")
+    actions.required = True
+    listing = actions.add_parser("list", help="list the bundled records")
+    listing.add_argument("--json", action="store_true", help="machine-readable output")
+    listing.set_defaults(func=run_list)
+    for name, func, text in (("show", run_show, "plot acceleration, velocity, displacement (PNG, PDF, SVG)"),
+                             ("export", run_export, "write the processed motion as CSV (SI, engine frame)")):
+        p = actions.add_parser(name, help=text, description=text)
+        p.add_argument("record", metavar="NAME_OR_PATH", help="a bundled record name (see 'vrbi record list') or a file")
+        p.add_argument("--out", required=True, type=Path, help="output file")
+        p.add_argument("--pga", type=float, help="lateral peak ground acceleration [gal] (default: unscaled)")
+        p.add_argument("--dt", type=float, help="time step of a one-column text record [s]")
+        p.add_argument("--units", choices=sorted(UNITS), help="units of a text record (overrides a file's header)")
+        p.add_argument("--format", choices=FORMATS, dest="fmt", help="file format (default: detected)")
+        p.add_argument("--horizontal", choices=("E", "N"), help="CWB column used as lateral (default E)")
+        p.add_argument("--vertical", type=Path, help="separate file with the vertical component")
+        p.add_argument("--processing", type=Path, help="YAML file of processing settings (ProcessingConfig keys)")
+        p.add_argument("--json", action="store_true", help="print a machine-readable summary")
+        p.set_defaults(func=func)
+
+
+def run_list(args: argparse.Namespace) -> int:
+    entries = registry()
+    if args.json:
+        print_json({name: cfg.to_mapping(e) for name, e in entries.items()})
+        return 0
+    for name, entry in entries.items():
+        print(f"{name:12s} {entry.description}")
+        if entry.substitute_for:
+            print(f"{'':12s} substitute for {entry.substitute_for}: {entry.note}")
+    return 0
+
+
+def run_show(args: argparse.Namespace) -> int:
+    motion, record = _motion(args)
+    figure = _figure(motion)
+    with atomic_path(args.out) as tmp:
+        figure.savefig(tmp, dpi=120)
+    _report(args, motion, record)
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    motion, record = _motion(args)
+    table = np.column_stack([motion.time, motion.acc, motion.vel, motion.disp])
+    with atomic_path(args.out) as tmp:
+        np.savetxt(tmp, table, fmt="%.10g", delimiter=",", header=CSV_HEADER, comments="")
+    _report(args, motion, record)
+    return 0
+
+
+def summary(motion: GroundMotion, record, outputs: list[Path]) -> dict:
+    """The machine-readable summary printed by ``--json`` (SI, PGA in gal)."""
+    peaks = motion.peaks()
+    return {
+        "record": motion.record,
+        "source": str(record.source),
+        "note": motion.note,
+        "dt_s": motion.dt,
+        "npts": motion.npts,
+        "duration_s": motion.duration,
+        "record_start_s": motion.record_start,
+        "arias_onset_s": motion.arias_onset(),
+        "scale_factor": motion.scale_factor,
+        "filter_corners_hz": list(motion.corners),
+        "pga_gal": {c: p["pga"] / GAL for c, p in peaks.items()},
+        "pgv_mps": {c: p["pgv"] for c, p in peaks.items()},
+        "pgd_m": {c: p["pgd"] for c, p in peaks.items()},
+        "outputs": [str(p) for p in outputs],
+    }
+
+
+# --- helpers
+
+def _motion(args: argparse.Namespace):
+    record = load_record(args.record, fmt=args.fmt, dt=args.dt, units=args.units,
+                         vertical=args.vertical, horizontal=args.horizontal)
+    processing = cfg.load(ProcessingConfig, args.processing) if args.processing else ProcessingConfig()
+    pga = None if args.pga is None else args.pga * GAL
+    return process_record(record, pga=pga, config=processing), record
+
+
+def _report(args, motion: GroundMotion, record) -> None:
+    info = summary(motion, record, [args.out])
+    if args.json:
+        print_json(info)
+        return
+    description = record.metadata.get("description", str(record.source))
+    print(f"{motion.record}: {description}")
+    if motion.note:
+        print(f"  note: {motion.note}")
+    print(f"  dt {motion.dt:g} s, {motion.npts} points, {motion.duration:g} s "
+          f"(record starts at {motion.record_start:g} s), scale factor {motion.scale_factor:.6g}")
+    for c in motion.components:
+        print(f"  {c}: PGA {info['pga_gal'][c]:.2f} gal, PGV {100 * info['pgv_mps'][c]:.2f} cm/s, "
+              f"PGD {100 * info['pgd_m'][c]:.2f} cm")
+    print(f"  wrote {args.out}")
+
+
+def _figure(motion: GroundMotion):
+    """Rows a [gal], v [cm/s], d [cm]; one column per component; each peak marked; a dashed
+    line where the record starts (before it: the filter's pad)."""
+    from matplotlib.figure import Figure  # Agg canvas, no pyplot state
+
+    ncol = len(motion.components)
+    fig = Figure(figsize=(6.5 * ncol, 7.5), layout="constrained")
+    axes = fig.subplots(3, ncol, sharex=True, squeeze=False)
+    rows = (("acceleration", "PGA", motion.acc, 100.0, "gal"),
+            ("velocity", "PGV", motion.vel, 100.0, "cm/s"),
+            ("displacement", "PGD", motion.disp, 100.0, "cm"))
+    for j, comp in enumerate(motion.components):
+        for i, (label, peak_name, data, to_unit, unit) in enumerate(rows):
+            ax, y = axes[i, j], data[:, AXIS[comp]] * to_unit
+            k = int(np.argmax(np.abs(y)))
+            ax.plot(motion.time, y, lw=0.7, color="C0")
+            ax.axvline(motion.record_start, color="0.6", lw=0.6, ls="--")  # end of the filter pad
+            ax.plot(motion.time[k], y[k], "o", color="C3", ms=5)
+            ax.annotate(f"{peak_name} = {abs(y[k]):.3g} {unit}\nat t = {motion.time[k]:.2f} s",
+                        xy=(motion.time[k], y[k]), xytext=(12, -24 if y[k] > 0 else 12),
+                        textcoords="offset points", fontsize=8, color="C3",
+                        arrowprops={"arrowstyle": "-", "color": "C3", "lw": 0.6})
+            ax.set_ylabel(f"{label} [{unit}]")
+            ax.grid(alpha=0.3)
+        axes[0, j].set_title(f"{motion.record}: {comp}")
+        axes[-1, j].set_xlabel("time [s]")
+    if motion.note:
+        fig.suptitle(motion.note, fontsize=8, wrap=True)
+    return fig

@@ -1,0 +1,45 @@
+"""Where the project's ``config/`` directory is, in a checkout and when installed.
+
+Two layouts are supported:
+
+- the source tree (also an editable install): ``<repo>/config`` beside ``<repo>/vrbi_ros``;
+- an installed package (pip, colcon): ``setup.py`` installs ``config/`` as
+  ``<prefix>/share/vrbi_ros/config``, where ``<prefix>`` is an ancestor of the installed
+  ``vrbi_ros`` package directory (``<prefix>/lib/pythonX.Y/site-packages/vrbi_ros``) or
+  the running interpreter's prefix.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+__all__ = ["config_dir"]
+
+_PACKAGE_DIR = Path(__file__).resolve().parents[1]
+
+
+def config_dir() -> Path:
+    """The ``config/`` directory of vrbi_ros (the source tree's, else the installed one).
+
+    Raises
+    ------
+    FileNotFoundError
+        If neither layout is found; the message lists the places searched.
+    """
+    for candidate in _candidates():
+        if candidate.is_dir():
+            return candidate
+    searched = ", ".join(str(c) for c in _candidates())
+    raise FileNotFoundError(f"vrbi_ros config directory not found (searched: {searched})")
+
+
+def _candidates() -> list[Path]:
+    root = _PACKAGE_DIR.parent
+    found = []
+    if (root / "setup.py").is_file() or (root / "package.xml").is_file():  # source tree
+        found.append(root / "config")
+    share = Path("share", "vrbi_ros", "config")
+    found += [prefix / share for prefix in _PACKAGE_DIR.parents]
+    found += [Path(p) / share for p in dict.fromkeys((sys.prefix, sys.base_prefix))]
+    return found
