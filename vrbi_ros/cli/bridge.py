@@ -56,8 +56,11 @@ def run(args: argparse.Namespace) -> int:
     system = TrackBridgeSystem(cfg, bridge_only=args.bridge_only, damping_ratio=args.damping)
     # Read every record before any stepping: bad input fails first.
     reference_pga = None if sweep is None else float(next((p for p in sweep if p > 0), 1.0))
-    motions = {r: load_motion(r, args, args.pga if sweep is None else reference_pga, vertical=args.vertical)
-               for r in records}
+    # from_time(0) re-bases the motion to start at rest (the filter leaves a small displacement
+    # and velocity at the first sample; subtracting that rigid drift loads nothing, while
+    # starting the structure at rest against a displaced ground would be a spurious jolt).
+    motions = {r: load_motion(r, args, args.pga if sweep is None else reference_pga,
+                              vertical=args.vertical).from_time(0.0) for r in records}
     t0 = time.perf_counter()
     results = {r: bridge_response(system, m.acc, m.vel, m.disp, m.dt) for r, m in motions.items()}
     wall = time.perf_counter() - t0

@@ -1,0 +1,272 @@
+"""The coupled structure-vehicle system, solved exactly at every Newmark step (MODEL.md §6).
+
+Unknowns: the structure's DOFs d (rails absolute, girder natural deformation) and each
+vehicle's free DOFs q_f; the contact DOFs follow the rail, q_w = N d, with the convective
+velocity and acceleration of :mod:`.contact`.  With Newmark's relations
+d'' = a0 d - h_a, d' = a1 d - h_v (and alike for q_f), one step is the linear system
+
+    [K_bar + N^T G(t)] d + N^T B q_f = r_s + N^T p_hist        (structure; G, B from the vehicle)
+    D(t) d + V_bar q_f              = r_f                       (each vehicle's free DOFs)
+
+where K_bar = K + a0 M + a1 C is the structure's constant effective stiffness.  Eliminating
+q_f (V_bar is constant) leaves K_bar + U W^T with U = N^T and W^T = G - B V_bar^-1 D, a
+low-rank update of rank (contact DOFs).  The Woodbury identity solves it exactly with the
+fixed banded factorisation of K_bar:
+
+    z = K_bar^-1 r,   (I + W^T K_bar^-1 U) y = W^T z,   d = z - K_bar^-1 U y
+
+W^T K_bar^-1 U needs K_bar^-1 only among the contact DOFs; that block of the inverse is
+computed once for the rail elements the wheels will cover (``prepare``) and gathered
+whenever the wheels move onto other elements.  The result equals the monolithic solution
+to round-off (tests compare both).
+
+States may carry several right-hand sides (columns): gravity and ground motions in
+separate columns superpose exactly, which the safety maps use.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..integration import BandedSPDSolver, NewmarkCoefficients
+from .contact import TrackLine
+from .vehicle_model import VehicleModel
+
+
+class CoupledStepper:
+    """Vehicles moving at constant speed on a track line of a track-bridge system.
+
+    Parameters
+    ----------
+    system : TrackBridgeSystem
+    line : TrackLine
+        The elements the wheels run on (track A for trains).
+    vehicle : VehicleModel
+        One vehicle; ``reference_x0`` places ``len(reference_x0)`` identical copies.
+    reference_x0 : (C,) float
+        Reference point of each vehicle at t = 0 [m] along the track.
+    speed : float
+        Constant speed [m/s] (0: vehicles at rest).
+    dt : float
+        Time step [s].
+    gravity : (k,) float
+        Weight factor of gravity in each of the k state columns (e.g. [1] for one run,
+        [1, 0, 0] for gravity / lateral / vertical superposition).
+    t_end : float
+        Last time [s] the stepper will reach (wheels must stay on the line up to then).
+    """
+
+    def __init__(self, system, line: TrackLine, vehicle: VehicleModel, reference_x0, speed: float, dt: float,
+                 *, gravity=(1.0,), t_end: float):
+        self.system, self.line, self.vehicle = system, line, vehicle
+        self.x0 = np.atleast_1d(np.asarray(reference_x0, dtype=float))
+        if not (np.isfinite(speed) and speed >= 0):
+            raise ValueError(f"speed must be >= 0 m/s, got {speed!r}")
+        self.speed = float(speed)
+        self.coef = NewmarkCoefficients(dt)
+        self.gravity = np.atleast_1d(np.asarray(gravity, dtype=float))
+        self.k = self.gravity.size
+        self.n_vehicles = self.x0.size
+        if not (np.isfinite(t_end) and t_end >= 0):
+            raise ValueError(f"t_end must be a time >= 0 s, got {t_end!r}")
+        self.t_end = float(t_end)
+        # every wheel must stay on the modelled line for the whole run (checked before stepping)
+        for t in (0.0, self.t_end):
+            line.locate(self.wheel_x(t))
+        self._split_vehicle()
+        a0, a1 = self.coef.a[:2]
+        self._kbar = BandedSPDSolver(system.K + a0 * system.M + a1 * system.C)
+        self._prepare_inverse()
+        self.t = 0.0
+        self.n_steps = 0
+        n, k, C = system.ndof, self.k, self.n_vehicles
+        self.d, self.dd, self.ddd = np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k))
+        nf = self.free.size
+        self.qf, self.qfd, self.qfdd = np.zeros((C, nf, k)), np.zeros((C, nf, k)), np.zeros((C, nf, k))
+        self._static_equilibrium()
+        self._cache_key = None
+
+    # ------------------------------------------------------------------ set-up
+    def wheel_x(self, t: float) -> np.ndarray:
+        """(C, nw) track coordinate [m] of every wheel at time t [s]."""
+        return self.x0[:, None] + self.speed * t + self.vehicle.wheel_offsets[None, :]
+
+    def _split_vehicle(self) -> None:
+        v = self.vehicle
+        f, c = v.free, v.contact.ravel()
+        self.free, self.cdofs = f, c
+        M, Cm, K = v.mass, v.damping, v.stiffness
+        self.Mff, self.Cff, self.Kff = M[np.ix_(f, f)], Cm[np.ix_(f, f)], K[np.ix_(f, f)]
+        self.Cfw, self.Kfw = Cm[np.ix_(f, c)], K[np.ix_(f, c)]
+        self.Cwf, self.Kwf = Cm[np.ix_(c, f)], K[np.ix_(c, f)]
+        self.Mww, self.Cww, self.Kww = M[np.ix_(c, c)], Cm[np.ix_(c, c)], K[np.ix_(c, c)]
+        self.gf, self.gw = v.gravity_load[f], v.gravity_load[c]
+        a0, a1 = self.coef.a[:2]
+        s = self.speed
+        self.Vbar_inv = np.linalg.inv(self.Kff + a0 * self.Mff + a1 * self.Cff)
+        B = self.Kwf + a1 * self.Cwf
+        BV = B @ self.Vbar_inv
+        self.BV = BV
+        self.A0 = a0 * self.Mww + a1 * self.Cww + self.Kww - BV @ (self.Kfw + a1 * self.Cfw)
+        self.A1 = s * (2 * a1 * self.Mww + self.Cww) - s * BV @ self.Cfw
+        self.A2 = s**2 * self.Mww
+        self.nw, self.nk = v.contact.shape
+        self.field_index = v.field_index
+
+    def _prepare_inverse(self) -> None:
+        """K_bar^-1 restricted to the contact DOFs of every element the wheels cover."""
+        xs = np.concatenate([self.wheel_x(0.0).ravel(), self.wheel_x(self.t_end).ravel()])
+        e_lo, _ = self.line.locate(xs.min())
+        e_hi, _ = self.line.locate(xs.max())
+        dofs = np.unique(self.line.element_contact_dofs[int(e_lo):int(e_hi) + 1])
+        dofs = dofs[dofs >= 0]
+        self._gmap = np.full(self.system.ndof, -1, dtype=int)
+        self._gmap[dofs] = np.arange(dofs.size)
+        G = np.empty((dofs.size, dofs.size))
+        for start in range(0, dofs.size, 512):
+            cols = dofs[start:start + 512]
+            E = np.zeros((self.system.ndof, cols.size))
+            E[cols, np.arange(cols.size)] = 1.0
+            G[:, start:start + cols.size] = self._kbar.solve(E)[dofs]
+        self._G = G
+
+    def _static_equilibrium(self) -> None:
+        """Coupled static state under gravity at t = 0 (monolithic sparse solve)."""
+        if not np.any(self.gravity):
+            return
+        rows = self._rows(0.0)
+        Nmat = self._n_matrix(rows.N, rows.dofs)           # (C*nc, ndof)
+        C, nf = self.n_vehicles, self.free.size
+        Kww = sp.block_diag([self.Kww] * C)
+        Kwf = sp.block_diag([self.Kwf] * C)
+        Kff = sp.block_diag([self.Kff] * C)
+        A = sp.bmat([[self.system.K + Nmat.T @ Kww @ Nmat, Nmat.T @ Kwf],
+                     [Kwf.T @ Nmat, Kff]], format="csc")
+        rhs = np.concatenate([Nmat.T @ np.tile(self.gw, C), np.tile(self.gf, C)])
+        x = spla.spsolve(A, rhs)
+        d, qf = x[:self.system.ndof], x[self.system.ndof:].reshape(C, nf)
+        self.d += d[:, None] * self.gravity[None, :]
+        self.qf += qf[:, :, None] * self.gravity[None, None, :]
+
+    # ------------------------------------------------------------------ kinematics
+    def _rows(self, t: float):
+        rows = self.line.rows(self.wheel_x(t))
+        fi = self.field_index
+        return type(rows)(rows.element, rows.dofs, rows.N[..., fi, :], rows.dN[..., fi, :], rows.d2N[..., fi, :])
+
+    def _n_matrix(self, N: np.ndarray, dofs: np.ndarray) -> sp.csr_matrix:
+        """Sparse (C*nc, ndof) interpolation matrix of the contact DOFs at one instant."""
+        C, nw, nk, _ = N.shape
+        r = np.repeat(np.arange(C * nw * nk), 10)
+        c = np.repeat(dofs.reshape(C, nw, 1, 10), nk, axis=2).ravel()
+        return sp.csr_matrix((N.ravel(), (r, c)), shape=(C * nw * nk, self.system.ndof))
+
+    def _interp(self, N: np.ndarray, dofs: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """N x at the contact points: (C, nc, k) from structure state x (ndof, k)."""
+        loc = x[dofs]                                           # (C, nw, 10, k)
+        return np.einsum("cwfj,cwjk->cwfk", N, loc).reshape(self.n_vehicles, -1, x.shape[1])
+
+    def _scatter(self, N: np.ndarray, dofs: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """N^T y: nodal forces (ndof, k) of generalized contact-DOF forces y (C, nc, k)."""
+        C, nw, nk, _ = N.shape
+        contrib = np.einsum("cwfj,cwfk->cwjk", N, y.reshape(C, nw, nk, -1))
+        out = np.zeros((self.system.ndof, y.shape[-1]))
+        np.add.at(out, dofs.reshape(-1), contrib.reshape(-1, y.shape[-1]))
+        return out
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, acc: np.ndarray, vel: np.ndarray, disp: np.ndarray) -> None:
+        """Advance one step; ``acc``, ``vel``, ``disp`` [m/s^2, m/s, m] of the ground at t + dt,
+        each (3, k) (or (3,) for one column), engine frame."""
+        a0, a1, a2, a3, a4, a5 = self.coef.a
+        dt, s, k = self.coef.dt, self.speed, self.k
+        acc, vel, disp = (np.asarray(g, dtype=float).reshape(3, -1) for g in (acc, vel, disp))
+        if acc.shape[1] != k:
+            acc, vel, disp = (np.broadcast_to(g, (3, k)) for g in (acc, vel, disp))
+        t1 = self.t + dt
+        if t1 > self.t_end + 1e-9:
+            raise RuntimeError(f"step to t = {t1:.6g} s is past the prepared end t_end = {self.t_end:.6g} s")
+        rows = self._rows(t1)
+        N, dN, d2N, dofs = rows.N, rows.dN, rows.d2N, rows.dofs
+        sysm = self.system
+        h_a = a0 * self.d + a2 * self.dd + a3 * self.ddd
+        h_v = a1 * self.d + a4 * self.dd + a5 * self.ddd
+        r_s = sysm.seismic_force(acc, vel, disp) + sysm.M @ h_a + sysm.C @ h_v
+        haf = a0 * self.qf + a2 * self.qfd + a3 * self.qfdd
+        hvf = a1 * self.qf + a4 * self.qfd + a5 * self.qfdd
+        N_ha, N_hv, dN_hv = self._interp(N, dofs, h_a), self._interp(N, dofs, h_v), self._interp(dN, dofs, h_v)
+        g = self.gravity[None, None, :]
+        r_f = (self.gf[None, :, None] * g + np.einsum("ab,cbk->cak", self.Mff, haf)
+               + np.einsum("ab,cbk->cak", self.Cff, hvf) + np.einsum("ab,cbk->cak", self.Cfw, N_hv))
+        p_hist = (np.einsum("ab,cbk->cak", self.Mww, N_ha + 2 * s * dN_hv)
+                  + np.einsum("ab,cbk->cak", self.Cww, N_hv)
+                  + np.einsum("ab,cbk->cak", self.Cwf, hvf) + self.gw[None, :, None] * g)
+        y_rhs = p_hist - np.einsum("ab,cbk->cak", self.BV, r_f)
+        z = self._kbar.solve(r_s + self._scatter(N, dofs, y_rhs))
+        W = self._w_rows(N, dN, d2N)                                  # (C, nc, nw, 10)
+        Wz = np.einsum("cawj,cwjk->cak", W, z[dofs]).reshape(-1, k)
+        S = self._interface_matrix(W, N, dofs)
+        y = sla.solve(S, Wz, check_finite=False).reshape(self.n_vehicles, -1, k)
+        d1 = z - self._kbar.solve(self._scatter(N, dofs, y))
+        N_d1, dN_d1 = self._interp(N, dofs, d1), self._interp(dN, dofs, d1)
+        D_d1 = (np.einsum("ab,cbk->cak", self.Kfw + a1 * self.Cfw, N_d1)
+                + s * np.einsum("ab,cbk->cak", self.Cfw, dN_d1))
+        qf1 = np.einsum("ab,cbk->cak", self.Vbar_inv, r_f - D_d1)
+        # Newmark updates (structure and vehicles alike)
+        gam = self.coef.gamma
+        d_acc = a0 * (d1 - self.d) - a2 * self.dd - a3 * self.ddd
+        self.dd = self.dd + dt * ((1 - gam) * self.ddd + gam * d_acc)
+        self.ddd, self.d = d_acc, d1
+        q_acc = a0 * (qf1 - self.qf) - a2 * self.qfd - a3 * self.qfdd
+        self.qfd = self.qfd + dt * ((1 - gam) * self.qfdd + gam * q_acc)
+        self.qfdd, self.qf = q_acc, qf1
+        self.t = t1
+        self.n_steps += 1
+        self._rows_now = rows
+
+    def _w_rows(self, N, dN, d2N) -> np.ndarray:
+        """W^T rows per vehicle: (C, nc, nw, 10) = A0 N + A1 N' + A2 N'' (block structure of N)."""
+        nc, nw, nk = self.cdofs.size, self.nw, self.nk
+        out = 0.0
+        for A, R in ((self.A0, N), (self.A1, dN), (self.A2, d2N)):
+            out = out + np.einsum("awf,cwfj->cawj", A.reshape(nc, nw, nk), R)
+        return out
+
+    def _interface_matrix(self, W, N, dofs) -> np.ndarray:
+        """I + W^T K_bar^-1 U for the current contact elements (C*nc square)."""
+        C, nw, nk = self.n_vehicles, self.nw, self.nk
+        key = dofs.tobytes()
+        if key != self._cache_key:
+            gi = self._gmap[dofs.reshape(-1)]
+            self._Gsub = self._G[np.ix_(gi, gi)]                         # (P, P), P = C*nw*10
+            self._cache_key = key
+        P = C * nw * 10
+        G3 = self._Gsub.reshape(P, C * nw, 10).transpose(1, 0, 2)      # (C*nw, P, 10)
+        T = np.matmul(G3, N.reshape(C * nw, nk, 10).transpose(0, 2, 1))  # (C*nw, P, nk)
+        T = T.reshape(C * nw, C, nw * 10, nk).transpose(1, 2, 0, 3).reshape(C, nw * 10, C * nw * nk)
+        S = np.matmul(W.reshape(C, nw * nk, nw * 10), T).reshape(C * nw * nk, C * nw * nk)
+        S[np.diag_indices_from(S)] += 1.0
+        return S
+
+    # ------------------------------------------------------------------ outputs
+    def vehicle_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Full vehicle states (k, C, n): displacement, velocity, acceleration of every DOF,
+        the contact DOFs from the rail at the current contact points."""
+        rows = getattr(self, "_rows_now", None) or self._rows(self.t)
+        N, dN, d2N, dofs = rows.N, rows.dN, rows.d2N, rows.dofs
+        s = self.speed
+        qw = self._interp(N, dofs, self.d)
+        qwd = self._interp(N, dofs, self.dd) + s * self._interp(dN, dofs, self.d)
+        qwdd = (self._interp(N, dofs, self.ddd) + 2 * s * self._interp(dN, dofs, self.dd)
+                + s**2 * self._interp(d2N, dofs, self.d))
+        n = self.vehicle.mass.shape[0]
+        out = []
+        for qf, qw_ in ((self.qf, qw), (self.qfd, qwd), (self.qfdd, qwdd)):
+            q = np.zeros((self.n_vehicles, n, self.k))
+            q[:, self.free] = qf
+            q[:, self.cdofs] = qw_
+            out.append(np.moveaxis(q, 2, 0))
+        return tuple(out)

@@ -1,0 +1,89 @@
+"""Scenario configuration: which train, where, how fast, under which record (MODEL.md §8).
+
+``config/scenarios/*.yaml`` are loaded into :class:`ScenarioConfig`.  Two kinds:
+
+* ``resting`` — cars standing on track A, the first wheelset ``first_wheelset_x_m`` from
+  the left support (study 1);
+* ``moving`` — a train at constant speed whose head enters the bridge ``lead_in_s``
+  after the start; the record is aligned so that ``arrival`` coincides with the entry
+  (study 2; the paper: "the bridge supports are excited exactly at the instant the
+  train enters the bridge").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..config import ConfigError, load, param
+from ..paths import config_dir
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    name: str = param(doc="scenario name (shown in outputs)")
+    kind: str = param(choices=("resting", "moving"), doc="cars at rest or a moving train")
+    cars: int = param(ge=1, le=64, doc="number of identical cars")
+    speed_kmh: float = param(0.0, unit="km/h", ge=0.0, le=600.0, doc="train speed (0 for resting)")
+    record: str = param("tcu068", doc="ground-motion record: bundled name or path")
+    pga_lateral_gal: float = param(80.0, unit="gal", ge=0.0, le=2000.0, doc="lateral PGA the record is scaled to")
+    direction: str = param("lateral", choices=("lateral", "bidirectional"),
+                           doc="lateral only, or lateral + vertical (vertical scaled by the same factor)")
+    arrival: str = param("onset", choices=("onset", "start", "time"),
+                         doc="record time at the bridge entry: strong-motion onset (5 % Arias), record start, or arrival_time_s")
+    arrival_time_s: float = param(0.0, unit="s", ge=0.0, doc="record time at the entry when arrival = time")
+    arrival_offset_s: float = param(0.0, unit="s", doc="added to the arrival time (record later: > 0)")
+    lead_in_s: float = param(1.0, unit="s", ge=0.0, le=60.0,
+                             doc="time from the start (static equilibrium) to the bridge entry / record arrival")
+    first_wheelset_x_m: float = param(25.0, unit="m", doc="resting: first wheelset from the left support")
+    duration_s: float = param(0.0, unit="s", ge=0.0, doc="run length; 0 = automatic (record end / train off the bridge)")
+    after_bridge_s: float = param(0.5, unit="s", ge=0.0, doc="moving: run on after the tail leaves the bridge")
+    dt_s: float = param(0.005, unit="s", gt=0.0, le=0.05, doc="solver time step")
+    vehicle: str = param("vehicles/shinkansen300.yaml", doc="vehicle config, relative to config/ or a path")
+    track_bridge: str = param("track_bridge.yaml", doc="track-bridge config, relative to config/ or a path")
+    track_margin_m: float = param(15.0, unit="m", ge=0.0,
+                                  doc="modelled track beyond the outermost wheel at any time (to the semi-infinite ends)")
+
+    def __post_init__(self):
+        if self.kind == "moving" and self.speed_kmh <= 0:
+            raise ValueError(f"speed_kmh must be > 0 km/h for a moving train, got {self.speed_kmh}")
+        if self.kind == "resting" and self.speed_kmh != 0:
+            raise ValueError(f"speed_kmh must be 0 for resting cars, got {self.speed_kmh}")
+
+    @property
+    def speed(self) -> float:
+        """Speed [m/s]."""
+        return self.speed_kmh / 3.6
+
+    def with_overrides(self, **changes) -> "ScenarioConfig":
+        """A validated copy with some fields changed (command-line overrides)."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        try:
+            return dataclasses.replace(self, **changes)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"scenario {self.name}: {exc}") from None
+
+
+def resolve_config_path(name: str) -> Path:
+    """A config file named relative to config/ (or an existing path)."""
+    p = Path(name)
+    if p.is_file():
+        return p
+    q = config_dir() / name
+    if q.is_file():
+        return q
+    raise ConfigError(f"config file {name!r} not found (looked in . and {config_dir()})")
+
+
+def load_scenario(path_or_name: str | Path) -> ScenarioConfig:
+    """Load a scenario YAML by path or by name under config/scenarios/ (``moving_train``)."""
+    p = Path(path_or_name)
+    if not p.is_file():
+        stem = p.name if p.suffix else p.name + ".yaml"
+        q = config_dir() / "scenarios" / stem
+        if not q.is_file():
+            known = ", ".join(sorted(f.stem for f in (config_dir() / "scenarios").glob("*.yaml")))
+            raise ConfigError(f"scenario {str(path_or_name)!r} not found (bundled scenarios: {known})")
+        p = q
+    return load(ScenarioConfig, p)

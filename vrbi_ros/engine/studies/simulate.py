@@ -1,0 +1,283 @@
+"""A train on the shaking bridge: one scenario run, step by step or in one batch.
+
+:class:`Simulation` builds everything from a :class:`ScenarioConfig` before the first
+step (record, processed motion, track-bridge system long enough for the whole train,
+coupled stepper at static equilibrium), so that bad input fails before any work.
+:meth:`Simulation.step` advances one time step with one ground sample and returns that
+step's contact forces, safety indices and bridge state (what the solver node publishes);
+:meth:`Simulation.run` runs the whole scenario through the same ``step`` (identical
+numbers by construction).
+
+Timing (MODEL.md §4, §8).  t = 0 is the static start.  Moving train: the head is
+``v * lead_in_s`` before the bridge and enters it at t = lead_in_s, when the record's
+``arrival`` time (default: strong-motion onset, 5 % of the Arias intensity) occurs; the
+run ends ``after_bridge_s`` after the tail leaves the bridge.  Resting cars: the arrival
+time occurs at t = lead_in_s and the run ends at the end of the record.  The motion is
+re-based to start at rest at t = 0 (:meth:`GroundMotion.from_time`, a rigid translation
+at constant velocity that loads nothing in the linear model).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import safety
+from ..config import ConfigError, load
+from ..coupling import CoupledStepper, TrackLine, VehicleModel
+from ..motion import ProcessingConfig, process_record
+from ..records import load_record
+from ..track_bridge import TrackBridgeSystem
+from ..track_bridge.config import TrackBridgeConfig
+from ..track_bridge.system import TRACK_A
+from ..vehicle import Car, Train, VehicleConfig
+from .scenario import ScenarioConfig, resolve_config_path
+
+GAL = 0.01  # [m/s^2 per gal]
+
+
+@dataclass(frozen=True)
+class BridgeSample:
+    """Bridge state of one step (engine frame)."""
+
+    midspan_displacement: np.ndarray    # (3,) girder natural deformation u, v, w [m]
+    midspan_acceleration: np.ndarray    # (3,) absolute acceleration x, y, z [m/s^2]
+    midspan_torsion: float              # [rad]
+    midspan_torsion_acceleration: float  # [rad/s^2]
+    ballast_lateral: float              # max |rail - support| lateral over all rail nodes [m]
+    ballast_vertical: float             # max |rail - support| vertical [m]
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One time step of a run: what the solver node publishes."""
+
+    step: int
+    time_s: float
+    vertical_force: np.ndarray     # (cars, 4, 2) V of every wheel [N], (left, right); compression > 0
+    lateral_force: np.ndarray      # (cars, 4, 2) H [N], + along engine z (to the right)
+    wheelset_x: np.ndarray         # (cars, 4) position along the track [m]
+    yq: np.ndarray                 # (cars, 4) [-]
+    syq: np.ndarray                # (cars, 4, 2) [-]
+    level: np.ndarray              # (cars, 4) 0 safe, 1 possible derailment, 2 derailment
+    bridge: BridgeSample
+
+
+@dataclass
+class RunResult:
+    """Time histories of a whole run and its summary (see :meth:`Simulation.summary`)."""
+
+    time: np.ndarray
+    vertical_force: np.ndarray      # (n, cars, 4, 2) [N]
+    lateral_force: np.ndarray       # (n, cars, 4, 2) [N]
+    wheelset_x: np.ndarray          # (n, cars, 4) [m]
+    yq: np.ndarray                  # (n, cars, 4) [-]
+    syq: np.ndarray                 # (n, cars, 4, 2) [-]
+    level: np.ndarray               # (n, cars, 4)
+    midspan_displacement: np.ndarray  # (n, 4) u, v, w [m], theta [rad]
+    midspan_acceleration: np.ndarray  # (n, 4) [m/s^2], [rad/s^2]
+    ballast_lateral: np.ndarray     # (n,) [m]
+    ballast_vertical: np.ndarray    # (n,) [m]
+    ground: np.ndarray              # (n, 3, 3) acc, vel, disp x, y, z
+    wall_time_s: float = 0.0
+    summary: dict = field(default_factory=dict)
+
+
+class Simulation:
+    """One scenario run of the coupled train-track-bridge system.
+
+    Parameters
+    ----------
+    scenario : ScenarioConfig
+    columns : str
+        ``"single"`` (one state: gravity + ground motion) or ``"superposition"``
+        (three states: gravity, unit-scaled lateral, unit-scaled vertical motion), which
+        the maps and PGA sweeps combine linearly.
+    """
+
+    def __init__(self, scenario: ScenarioConfig, *, columns: str = "single"):
+        self.scenario = sc = scenario
+        tb_cfg = load(TrackBridgeConfig, resolve_config_path(sc.track_bridge))
+        veh_cfg = load(VehicleConfig, resolve_config_path(sc.vehicle))
+        if abs(veh_cfg.geometry.gauge - tb_cfg.rail.gauge) > 1e-9:
+            raise ConfigError(f"vehicle gauge {veh_cfg.geometry.gauge} m differs from the track gauge "
+                              f"{tb_cfg.rail.gauge} m ({sc.vehicle} vs {sc.track_bridge})")
+        self.car = Car(veh_cfg, gravity=tb_cfg.gravity)
+        self.train = Train(self.car, sc.cars)
+        self.tb_cfg = tb_cfg
+        self.speed = sc.speed
+        self.dt = sc.dt_s
+        span = tb_cfg.bridge.span
+        # --- record and alignment (read first: bad input fails before any assembly)
+        record = load_record(sc.record)
+        if sc.direction == "bidirectional" and "vertical" not in record.components:
+            raise ConfigError(f"record {sc.record!r} has no vertical component: a bidirectional run needs one")
+        motion = process_record(record, sc.pga_lateral_gal * GAL if columns == "single" else GAL,
+                                ProcessingConfig(dt=self.dt))
+        if sc.direction == "lateral":
+            motion = motion.lateral_only()
+        arrival = {"onset": motion.arias_onset(0.05), "start": motion.record_start,
+                   "time": motion.record_start + sc.arrival_time_s}[sc.arrival] + sc.arrival_offset_s
+        start = arrival - sc.lead_in_s
+        if not 0 <= start < motion.duration:
+            raise ConfigError(f"scenario {sc.name}: the run would start at record time "
+                              f"{start - motion.record_start:.3f} s, outside the processed motion")
+        self.arrival_record_time_s = arrival - motion.record_start
+        self.motion = motion.from_time(start)
+        # --- train placement and run length
+        length = self.train.length
+        if sc.kind == "moving":
+            head0 = -self.speed * sc.lead_in_s
+            t_end = (span + length - head0) / self.speed + sc.after_bridge_s
+        else:
+            head0 = sc.first_wheelset_x_m - (self.train.car_offsets[0] + self.car.wheelset_offsets[0])
+            t_end = (motion.record_start + record.duration) - start
+        if sc.duration_s > 0:
+            t_end = sc.duration_s
+        self.n_steps = int(np.floor(t_end / self.dt + 1e-9))
+        self.t_end = self.n_steps * self.dt
+        self.head0 = head0
+        x_ws0 = self.train.wheelset_positions(head0)                       # (cars, 4)
+        x_min = x_ws0.min()
+        x_max = x_ws0.max() + self.speed * self.t_end
+        before = max(0.0, -x_min) + sc.track_margin_m
+        after = max(0.0, x_max - span) + sc.track_margin_m
+        self.system = TrackBridgeSystem(tb_cfg, track_a_before=before, track_a_after=after)
+        line = TrackLine(self.system, TRACK_A)
+        self.columns = columns
+        gravity = (1.0,) if columns == "single" else (1.0, 0.0, 0.0)
+        centres = head0 + self.train.car_offsets
+        self.stepper = CoupledStepper(self.system, line, VehicleModel.from_car(self.car), centres, self.speed,
+                                      self.dt, gravity=gravity, t_end=self.t_end)
+        self._mid = self.system.midspan_dofs()
+        self._on_span = np.array([on for _, _, on in self.system.ballast_nodes], dtype=bool)
+        self.step_index = 0
+
+    # ------------------------------------------------------------------ stepping
+    def ground_sample(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(acc, vel, disp) of the ground at step i (time i * dt), engine frame [SI]."""
+        return self.motion.sample(i)
+
+    def _ground_columns(self, acc, vel, disp):
+        if self.columns == "single":
+            return acc, vel, disp
+        out = []
+        for g in (acc, vel, disp):
+            cols = np.zeros((3, 3))
+            cols[0, 1], cols[2, 1] = g[0], g[2]            # lateral column: x and z
+            cols[1, 2] = g[1]                               # vertical column: y
+            out.append(cols)
+        return out
+
+    def step(self, ground=None) -> StepResult:
+        """Advance one step with ground sample ``ground = (acc, vel, disp)`` at the new time
+        (default: the scenario's own motion); returns that step's results (column 0 for
+        superposition runs: gravity only)."""
+        if self.step_index >= self.n_steps:
+            raise RuntimeError(f"the run has ended after {self.n_steps} steps")
+        i = self.step_index + 1
+        acc, vel, disp = self.ground_sample(i) if ground is None else (np.asarray(g, dtype=float) for g in ground)
+        self.stepper.step(*self._ground_columns(acc, vel, disp))
+        self.step_index = i
+        return self._result(disp)
+
+    def _result(self, disp) -> StepResult:
+        V, H = self.contact_forces()
+        V0, H0 = V[0], H[0]
+        res = safety.wheelset_yq(V0, H0)
+        st = self.stepper
+        mid = self._mid
+        dcol = st.d[:, 0]
+        acol = st.ddd[:, 0]
+        g = np.asarray(disp, dtype=float)
+        acc_g = self.ground_sample(self.step_index)[0]
+        lat, ver = self.system.ballast_relative_displacement(dcol, g)
+        bridge = BridgeSample(
+            np.array([dcol[mid[c]] if mid[c] >= 0 else 0.0 for c in "uvw"]),
+            np.array([acol[mid[c]] if mid[c] >= 0 else 0.0 for c in "uvw"]) + acc_g,
+            float(dcol[mid["theta"]]), float(acol[mid["theta"]]),
+            float(np.abs(lat).max()), float(np.abs(ver).max()))
+        return StepResult(self.step_index, self.step_index * self.dt, V0, H0,
+                          st.wheel_x(st.t), res.yq, res.syq, res.level, bridge)
+
+    def contact_forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """V, H of every wheel in every state column: (k, cars, 4, 2) [N]."""
+        q, qd, qdd = self.stepper.vehicle_state()
+        return self.car.contact_forces(q, qd, qdd)
+
+    def initial_result(self) -> StepResult:
+        """The state at t = 0 (static equilibrium) in the form of a step result."""
+        return self._result(self.ground_sample(0)[2])
+
+    # ------------------------------------------------------------------ batch
+    def run(self, progress=None) -> RunResult:
+        """Run every remaining step; ``progress(i, n)`` is called after each step if given."""
+        n = self.n_steps + 1
+        C = self.scenario.cars
+        out = {k: np.zeros(s) for k, s in (
+            ("V", (n, C, 4, 2)), ("H", (n, C, 4, 2)), ("x", (n, C, 4)), ("yq", (n, C, 4)),
+            ("syq", (n, C, 4, 2)), ("lvl", (n, C, 4)), ("md", (n, 4)), ("ma", (n, 4)),
+            ("bl", (n,)), ("bv", (n,)), ("g", (n, 3, 3)))}
+        t0 = _time.perf_counter()
+        if self.step_index != 0:
+            raise RuntimeError("run() starts from t = 0; this simulation has already been stepped")
+        self._store(out, 0, self.initial_result())
+        for i in range(1, n):
+            self._store(out, i, self.step())
+            if progress is not None:
+                progress(i, n - 1)
+        wall = _time.perf_counter() - t0
+        result = RunResult(np.arange(n) * self.dt, out["V"], out["H"], out["x"], out["yq"], out["syq"],
+                           out["lvl"].astype(np.int8), out["md"], out["ma"], out["bl"], out["bv"], out["g"],
+                           wall_time_s=wall)
+        result.summary = self.summary(result)
+        return result
+
+    def _store(self, out, i, r: StepResult) -> None:
+        out["V"][i], out["H"][i], out["x"][i] = r.vertical_force, r.lateral_force, r.wheelset_x
+        out["yq"][i], out["syq"][i], out["lvl"][i] = r.yq, np.where(np.isfinite(r.syq), r.syq, np.nan), r.level
+        b = r.bridge
+        out["md"][i] = [*b.midspan_displacement, b.midspan_torsion]
+        out["ma"][i] = [*b.midspan_acceleration, b.midspan_torsion_acceleration]
+        out["bl"][i], out["bv"][i] = b.ballast_lateral, b.ballast_vertical
+        out["g"][i] = np.stack(self.ground_sample(i))
+
+    def summary(self, r: RunResult) -> dict:
+        """The JSON summary of a run (SI; keys as documented for ``vrbi simulate --json``)."""
+        sc = self.scenario
+        tracker = safety.SafetyTracker(sc.cars)
+        tracker.update_batch(r.time, r.vertical_force, r.lateral_force)
+        s = tracker.summary()
+        V1 = r.vertical_force[:, 0, 0, :]
+        ballast_max, valid = safety.linear_validity(r.ballast_lateral)
+        return {
+            "scenario": sc.name,
+            "record": sc.record,
+            "pga_lateral_gal": float(np.abs(self.motion.acc[:, 2]).max() / GAL),
+            "pga_vertical_gal": float(np.abs(self.motion.acc[:, 1]).max() / GAL),
+            "direction": sc.direction,
+            "speed_kmh": sc.speed_kmh,
+            "cars": sc.cars,
+            "dt_s": self.dt,
+            "steps": int(r.time.size - 1),
+            "simulated_time_s": float(r.time[-1]),
+            "wall_time_s": r.wall_time_s,
+            "max_yq": float(s.max_yq),
+            "level": s.level_name,
+            "max_yq_per_wheelset": s.wheelset_max_yq.reshape(-1).tolist(),
+            "worst": {"car": s.car, "wheelset": s.wheelset, "time_s": s.time},
+            "max_syq": float(s.max_syq),
+            "jump": bool(s.jump),
+            "static_wheel_load_n": float(self.car.static_wheel_load()),
+            "min_vertical_contact_force_n": float(r.vertical_force.min()),
+            "max_vertical_contact_force_n": float(r.vertical_force.max()),
+            "wheelset1_vertical_force_n": {"left": [float(V1[:, 0].min()), float(V1[:, 0].max())],
+                                           "right": [float(V1[:, 1].min()), float(V1[:, 1].max())]},
+            "max_ballast_relative_displacement_m": ballast_max,
+            "max_ballast_vertical_relative_displacement_m": float(r.ballast_vertical.max()),
+            "linear_validity": bool(valid),
+            "arrival_record_time_s": self.arrival_record_time_s,
+            "outputs": [],
+        }
