@@ -20,7 +20,12 @@ def tree(folder: str) -> list[tuple[str, list[str]]]:
 
 
 NODES = {
-    # node executable -> module:function (the nodes arrive with the node-graph issue)
+    # node executable -> module:function (one rclpy node per module under vrbi_ros/nodes/)
+    "ground_motion_publisher": "vrbi_ros.nodes.ground_motion_publisher:main",
+    "vrbi_solver": "vrbi_ros.nodes.vrbi_solver:main",
+    "derailment_monitor": "vrbi_ros.nodes.derailment_monitor:main",
+    "mcap_recorder": "vrbi_ros.nodes.mcap_recorder:main",
+    "rerun_logger": "vrbi_ros.nodes.rerun_logger:main",
 }
 
 setup(

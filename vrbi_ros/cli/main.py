@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     "record": "record",
     "modes": "modes",
     "bridge": "bridge",
+    "simulate": "simulate",
 }
 
 

@@ -281,3 +281,22 @@ class Simulation:
             "arrival_record_time_s": self.arrival_record_time_s,
             "outputs": [],
         }
+
+    def run_superposition(self, progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For ``columns="superposition"``: contact forces of the three state columns over
+        the whole run: times (n,), V and H (n, 3, cars, 4, 2) [N] for gravity, the lateral
+        motion scaled to 1 gal and the vertical motion scaled by the same factor."""
+        if self.columns != "superposition":
+            raise RuntimeError('run_superposition needs Simulation(..., columns="superposition")')
+        if self.step_index != 0:
+            raise RuntimeError("run_superposition() starts from t = 0; this simulation has already been stepped")
+        n = self.n_steps + 1
+        V = np.zeros((n, 3, self.scenario.cars, 4, 2))
+        H = np.zeros_like(V)
+        V[0], H[0] = self.contact_forces()
+        for i in range(1, n):
+            self.step()
+            V[i], H[i] = self.contact_forces()
+            if progress is not None:
+                progress(i, n - 1)
+        return np.arange(n) * self.dt, V, H

@@ -1,0 +1,184 @@
+"""``vrbi simulate``: a train (or resting cars) on the bridge under an earthquake.
+
+Everything is read and checked before the first step.  ``--out DIR`` writes the time
+histories (NetCDF: ``xarray.open_dataset``) and the figures; ``--pga-sweep`` plots the
+maximum YQ against the lateral PGA for each record given (the paper's Figure 10), from one
+superposition run per record (gravity, lateral and vertical columns; MODEL.md §6).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .common import atomic_path, parse_range, print_json
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="a train on the shaking bridge: contact forces, YQ, safety level",
+                       description="Run a scenario (config/scenarios/*.yaml or a path) of the coupled "
+                                   "train-track-bridge system under an earthquake record.")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML, or a bundled name (resting_car, moving_train)")
+    p.add_argument("--record", metavar="NAME_OR_PATH", help="record (bundled name or file); comma list with --pga-sweep")
+    p.add_argument("--pga", type=float, metavar="GAL", help="lateral PGA [gal]")
+    d = p.add_mutually_exclusive_group()
+    d.add_argument("--vertical", action="store_true", help="lateral + vertical ground motion (bi-directional)")
+    d.add_argument("--lateral-only", action="store_true", help="lateral ground motion only")
+    p.add_argument("--speed", type=float, metavar="KMH", help="train speed [km/h]")
+    p.add_argument("--cars", type=int, metavar="N", help="number of cars")
+    p.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: automatic)")
+    p.add_argument("--pga-sweep", metavar="A:B:S", help="maximum YQ against lateral PGA [gal] (Figure 10)")
+    p.add_argument("--out", metavar="DIR", help="write time histories (NetCDF) and figures here")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _scenario(args):
+    from vrbi_ros.engine.studies.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.pga is not None and not (np.isfinite(args.pga) and args.pga >= 0):
+        raise ValueError(f"--pga must be >= 0 gal, got {args.pga}")
+    if args.cars is not None and args.cars < 1:
+        raise ValueError(f"--cars must be >= 1, got {args.cars}")
+    if args.speed is not None and sc.kind == "moving" and not args.speed > 0:
+        raise ValueError(f"--speed must be > 0 km/h for a moving train, got {args.speed}")
+    if args.speed is not None and sc.kind == "resting" and args.speed != 0:
+        raise ValueError(f"--speed: scenario {sc.name!r} is of resting cars (speed 0); use a moving-train scenario")
+    direction = "bidirectional" if args.vertical else "lateral" if args.lateral_only else None
+    return sc.with_overrides(pga_lateral_gal=args.pga, direction=direction, speed_kmh=args.speed,
+                             cars=args.cars, duration_s=args.duration,
+                             record=None if args.pga_sweep else args.record)
+
+
+class _Progress:
+    """A rich progress bar on a terminal for runs of more than a few seconds; silent otherwise."""
+
+    def __init__(self, total: int, label: str, quiet: bool):
+        self.bar = None
+        if quiet or not sys.stderr.isatty() or total < 1000:
+            return
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+        self.bar = Progress(TextColumn(label), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
+                            TimeRemainingColumn(), transient=True)
+        self.task = self.bar.add_task(label, total=total)
+        self.bar.start()
+
+    def __call__(self, i: int, n: int) -> None:
+        if self.bar is not None and (i % 50 == 0 or i == n):
+            self.bar.update(self.task, completed=i)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def run(args: argparse.Namespace) -> int:
+    from vrbi_ros.engine.studies.simulate import Simulation
+
+    sc = _scenario(args)
+    if args.pga_sweep:
+        return _sweep(args, sc)
+    sim = Simulation(sc)
+    progress = _Progress(sim.n_steps, f"{sc.name} ({sc.record})", args.quiet)
+    try:
+        result = sim.run(progress=progress)
+    finally:
+        progress.close()
+    summary = result.summary
+    if args.out:
+        summary["outputs"] = _write_outputs(Path(args.out), sim, result)
+    if args.json:
+        print_json(summary)
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _title(s: dict) -> str:
+    what = f"{s['cars']} car{'s' if s['cars'] > 1 else ''}"
+    speed = f" at {s['speed_kmh']:.0f} km/h" if s["speed_kmh"] else " at rest"
+    return (f"{what}{speed}, {s['record']} {s['pga_lateral_gal']:.0f} gal "
+            f"({'lateral + vertical' if s['direction'] == 'bidirectional' else 'lateral'})")
+
+
+def _write_outputs(out: Path, sim, result) -> list[str]:
+    from vrbi_ros.io import figures
+    from vrbi_ros.io.netcdf import write_run
+
+    s = result.summary
+    stem = f"{s['scenario']}_{s['record']}_{s['pga_lateral_gal']:.0f}gal_{s['direction']}"
+    stem = "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in stem)
+    title = _title(s)
+    paths = [str(write_run(out / f"{stem}.nc", result, {"summary": s}))]
+    paths.append(figures.contact_forces(result, title, out / f"{stem}_contact_forces.png"))
+    paths.append(figures.yq_histories(result, title, out / f"{stem}_yq.png"))
+    if s["cars"] > 1 or s["speed_kmh"] > 0:
+        paths.append(figures.yq_per_wheelset(np.array(s["max_yq_per_wheelset"]), title,
+                                             out / f"{stem}_max_yq_per_wheelset.png"))
+    return paths
+
+
+def _print_summary(s: dict) -> None:
+    print(f"{s['scenario']}: {_title(s)}")
+    print(f"  {s['steps']} steps of {s['dt_s']} s ({s['simulated_time_s']:.2f} s simulated) "
+          f"in {s['wall_time_s']:.1f} s")
+    w = s["worst"]
+    where = f"car {w['car'] + 1}, wheelset {w['wheelset'] + 1}, t = {w['time_s']:.3f} s" if w["car"] is not None else "-"
+    print(f"  max YQ {s['max_yq']:.4f} ({s['level']}) at {where}")
+    print(f"  vertical contact force: static {s['static_wheel_load_n'] / 1e3:.2f} kN, "
+          f"min {s['min_vertical_contact_force_n'] / 1e3:.2f} kN, max {s['max_vertical_contact_force_n'] / 1e3:.2f} kN")
+    valid = "within" if s["linear_validity"] else "EXCEEDS"
+    print(f"  max ballast relative displacement {1e3 * s['max_ballast_relative_displacement_m']:.4f} mm "
+          f"({valid} the 2 mm linearity limit)")
+    for o in s["outputs"]:
+        print(f"  wrote {o}")
+
+
+def _sweep(args, sc) -> int:
+    from vrbi_ros.engine.studies.simulate import Simulation
+    from vrbi_ros.engine.studies.superposition import max_yq_against_pga
+
+    pgas = parse_range(args.pga_sweep, "--pga-sweep")
+    records = [r.strip() for r in (args.record or sc.record).split(",") if r.strip()]
+    bidir = sc.direction == "bidirectional"
+    sims = {r: Simulation(sc.with_overrides(record=r), columns="superposition") for r in records}
+    curves, rows = {}, []
+    for r, sim in sims.items():
+        progress = _Progress(sim.n_steps, f"{r}", args.quiet)
+        try:
+            _, V, H = sim.run_superposition(progress=progress)
+        finally:
+            progress.close()
+        curves[r] = max_yq_against_pga(V, H, pgas, bidir)
+        rows += [{"record": r, "pga_gal": float(p), "max_yq": float(y)} for p, y in zip(pgas, curves[r])]
+    summary = {"scenario": sc.name, "direction": sc.direction, "records": records, "pga_gal": pgas.tolist(),
+               "max_yq": {r: c.tolist() for r, c in curves.items()}, "outputs": []}
+    if args.out:
+        import csv
+
+        from vrbi_ros.io import figures
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        csv_path = out / f"{sc.name}_max_yq_vs_pga_{sc.direction}.csv"
+        with atomic_path(csv_path) as tmp:
+            with open(tmp, "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=["record", "pga_gal", "max_yq"])
+                w.writeheader()
+                w.writerows(rows)
+        title = f"Maximum YQ against lateral PGA — {sc.name}, {sc.direction} (cf. Yang & Wu 2002 Fig. 10)"
+        png = figures.yq_against_pga(pgas, curves, title, out / f"{sc.name}_max_yq_vs_pga_{sc.direction}.png")
+        summary["outputs"] = [str(csv_path), png]
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{'record':>12} " + " ".join(f"{p:>7.1f}" for p in pgas))
+        for r, c in curves.items():
+            print(f"{r:>12} " + " ".join(f"{y:>7.4f}" for y in c))
+        for o in summary["outputs"]:
+            print(f"wrote {o}")
+    return 0

@@ -1,0 +1,31 @@
+"""Superposition of gravity, lateral and vertical ground motion (MODEL.md §6).
+
+The model is linear with constant contact, so the contact forces of a run at lateral
+PGA p [gal] are exactly
+
+    V(p) = V_gravity + p * V_lateral(1 gal) [+ p * V_vertical(same factor)]
+
+(and H likewise), from one run with three right-hand sides.  YQ is not linear in p (it
+is a ratio), so it is evaluated from the combined forces at every p.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import safety
+
+
+def combine(V: np.ndarray, H: np.ndarray, pga_gal: float, bidirectional: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Forces (n, cars, 4, 2) at lateral PGA ``pga_gal`` [gal] from columns (n, 3, cars, 4, 2)."""
+    w = np.array([1.0, pga_gal, pga_gal if bidirectional else 0.0])
+    return np.tensordot(V, w, axes=([1], [0])), np.tensordot(H, w, axes=([1], [0]))
+
+
+def max_yq_against_pga(V: np.ndarray, H: np.ndarray, pga_gal, bidirectional: bool) -> np.ndarray:
+    """Train index (max YQ over wheelsets and time) at each lateral PGA [gal]."""
+    out = []
+    for p in np.atleast_1d(pga_gal):
+        Vp, Hp = combine(V, H, float(p), bidirectional)
+        out.append(float(safety.wheelset_yq(Vp, Hp).yq.max()))
+    return np.array(out)

@@ -1,0 +1,90 @@
+"""Run time histories as NetCDF (classic format, written with scipy.io.netcdf_file).
+
+Self-describing: named dimensions (time, car, wheelset, side, axis), a ``units`` and a
+``long_name`` attribute on every variable, run metadata and the JSON summary as global
+attributes.  xarray opens it directly (``xarray.open_dataset(path)``, scipy engine);
+the file is written to a temporary name and renamed, so no half-written file remains.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from scipy.io import netcdf_file
+
+from vrbi_ros import __version__
+
+#: name -> (dimensions, units, long name, attribute of RunResult, transform)
+VARIABLES = {
+    "vertical_force": (("time", "car", "wheelset", "side"), "N",
+                       "vertical wheel-rail contact force V (compression > 0)", "vertical_force"),
+    "lateral_force": (("time", "car", "wheelset", "side"), "N",
+                      "lateral wheel-rail contact force H (+ to the right of the direction of travel)", "lateral_force"),
+    "yq": (("time", "car", "wheelset"), "1", "derailment index YQ = |H_L/V_L| + |H_R/V_R|", "yq"),
+    "syq": (("time", "car", "wheelset", "side"), "1", "single-wheel ratio |H/V| (NaN where V <= 0)", "syq"),
+    "level": (("time", "car", "wheelset"), "1", "safety level: 0 safe, 1 possible derailment, 2 derailment", "level"),
+    "wheelset_x": (("time", "car", "wheelset"), "m", "wheelset position along the track from the left support",
+                   "wheelset_x"),
+    "midspan_displacement": (("time", "dof"), "m", "girder midspan natural deformation u, v, w [m], theta [rad]",
+                             "midspan_displacement"),
+    "midspan_acceleration": (("time", "dof"), "m s-2", "girder midspan absolute acceleration x, y, z [m/s2], "
+                             "theta [rad/s2]", "midspan_acceleration"),
+    "ballast_lateral_relative_displacement": (("time",), "m", "max |rail - support| lateral through the ballast",
+                                              "ballast_lateral"),
+    "ballast_vertical_relative_displacement": (("time",), "m", "max |rail - support| vertical through the ballast",
+                                               "ballast_vertical"),
+    "ground_acceleration": (("time", "axis"), "m s-2", "ground acceleration (engine frame x, y up, z lateral)", None),
+    "ground_velocity": (("time", "axis"), "m s-1", "ground velocity", None),
+    "ground_displacement": (("time", "axis"), "m", "ground displacement (re-based to start at rest)", None),
+}
+
+
+def write_run(path: str | Path, result, attributes: dict) -> Path:
+    """Write a :class:`~vrbi_ros.engine.studies.simulate.RunResult` to ``path`` (.nc)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n, cars = result.vertical_force.shape[:2]
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".nc", dir=path.parent)
+    os.close(fd)
+    try:
+        with netcdf_file(tmp, "w", version=2) as f:
+            f.title = "vrbi_ros run: train on a bridge shaken by an earthquake"
+            f.software = f"vrbi_ros {__version__}"
+            f.frame = "engine frame: x along the track (direction of travel), y up, z lateral (right)"
+            f.index_order = "car from 0 at the head, wheelset 0..3 front to rear, side 0 left / 1 right"
+            for key, value in attributes.items():
+                setattr(f, key, json.dumps(value) if isinstance(value, (dict, list)) else value)
+            for dim, size in (("time", n), ("car", cars), ("wheelset", 4), ("side", 2), ("dof", 4), ("axis", 3)):
+                f.createDimension(dim, size)
+            t = f.createVariable("time", "d", ("time",))
+            t[:] = result.time
+            t.units, t.long_name = "s", "simulation time from the static start"
+            for name, (dims, units, long_name, attr) in VARIABLES.items():
+                if attr is None:
+                    k = ("ground_acceleration", "ground_velocity", "ground_displacement").index(name)
+                    data = result.ground[:, k, :]
+                else:
+                    data = getattr(result, attr)
+                typecode = "b" if name == "level" else "d"
+                var = f.createVariable(name, typecode, dims)
+                var[:] = np.asarray(data, dtype=np.int8 if typecode == "b" else float)
+                var.units, var.long_name = units, long_name
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_run(path: str | Path) -> dict:
+    """The variables (numpy arrays) and global attributes of a run file, without xarray."""
+    with netcdf_file(path, "r", mmap=False) as f:
+        data = {name: np.array(var.data) for name, var in f.variables.items()}
+        data["attributes"] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f._attributes.items()}
+        data["units"] = {name: var.units.decode() if isinstance(var.units, bytes) else var.units
+                         for name, var in f.variables.items()}
+    return data
