@@ -1,0 +1,112 @@
+"""Topic names and QoS profiles of the vrbi node graph: the one place they are chosen.
+
+Every node (and the launcher, the recorder and the viewer adapter) takes its topic names and
+profiles from here, so publishers and subscribers always match.
+
+Profiles
+--------
+``STREAM_QOS`` (``/vrbi/ground_motion``, ``/vrbi/contact_forces``, ``/vrbi/bridge_state``,
+``/vrbi/wheelset_safety``): reliable, KEEP_ALL, transient-local.
+
+* Reliable + KEEP_ALL: a sample is never overwritten or dropped; a slow reader slows the
+  writer down instead (measured: best effort and KEEP_LAST lose samples under overload,
+  KEEP_ALL loses none; shared/docs/TOOLCHAIN.md).
+* Transient-local: a subscriber that matches late (processes start in any order) still gets
+  the samples already sent.  Fast DDS keeps at most 5000 samples per writer (its default
+  resource limit), far more than can be in flight: the ground-motion publisher keeps at most
+  ``window`` samples ahead of the solver (flow control, see
+  :mod:`vrbi_ros.nodes.ground_motion_publisher`) and every reader is started before it.
+  Volatile subscribers (e.g. ``ros2 topic echo``) are compatible too; they just miss history.
+
+Subscribe to streams with ``STREAM_QOS`` as well, to receive that history.
+
+``LATCHED_QOS`` (``/vrbi/run_info``, ``/vrbi/derailment_status``): reliable, transient-local,
+KEEP_LAST 1 - a late subscriber gets the latest value only.
+
+``END_OF_STREAM_QOS`` (``/vrbi/end_of_stream``): reliable, transient-local, KEEP_LAST 8.  One
+topic carries the :class:`vrbi_msgs.msg.EndOfStream` of every stream (``msg.topic`` names the
+stream), so a writer that ends two streams (the solver) must keep both.
+
+``DIAGNOSTICS_QOS`` (``/diagnostics``, ``diagnostic_msgs/DiagnosticArray``): reliable,
+KEEP_ALL, transient-local, so a recorder keeps every status; standard tools (volatile,
+reliable, depth 10) match it.
+
+End of a run
+------------
+Each stream ends with an ``EndOfStream`` on ``/vrbi/end_of_stream`` (``topic`` = the stream,
+``last_seq``, ``total_count``, ``reason``: ``"completed"`` or why not).  Nodes propagate the
+reason downstream, so the run is over when the EndOfStream of ``/vrbi/wheelset_safety``
+(the derailment monitor, last in the chain) has arrived; the monitor publishes its final
+``DerailmentStatus`` just before it.  Messages on different topics are not ordered with respect
+to each other: a consumer that wants every sample waits until it holds ``total_count`` samples
+of the stream, not merely the EndOfStream.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = [
+    "GROUND_MOTION", "RUN_INFO", "END_OF_STREAM", "CONTACT_FORCES", "BRIDGE_STATE",
+    "WHEELSET_SAFETY", "DERAILMENT_STATUS", "DIAGNOSTICS", "STREAMS", "TOPICS",
+    "STREAM_QOS", "LATCHED_QOS", "END_OF_STREAM_QOS", "DIAGNOSTICS_QOS",
+    "topic_types", "qos_for",
+]
+
+# ----------------------------------------------------------------------------- topic names
+GROUND_MOTION = "/vrbi/ground_motion"          # vrbi_msgs/GroundMotion, stream (publisher)
+RUN_INFO = "/vrbi/run_info"                    # vrbi_msgs/RunInfo, latched (publisher)
+END_OF_STREAM = "/vrbi/end_of_stream"          # vrbi_msgs/EndOfStream, latched (every stream's writer)
+CONTACT_FORCES = "/vrbi/contact_forces"        # vrbi_msgs/ContactForces, stream (solver)
+BRIDGE_STATE = "/vrbi/bridge_state"            # vrbi_msgs/BridgeState, stream (solver)
+WHEELSET_SAFETY = "/vrbi/wheelset_safety"      # vrbi_msgs/WheelsetSafety, stream (monitor)
+DERAILMENT_STATUS = "/vrbi/derailment_status"  # vrbi_msgs/DerailmentStatus, latched (monitor)
+DIAGNOSTICS = "/diagnostics"                   # diagnostic_msgs/DiagnosticArray (solver, monitor)
+
+#: the sequenced streams (``seq`` consecutive from 0, ended by an EndOfStream), in data-flow order
+STREAMS = (GROUND_MOTION, CONTACT_FORCES, BRIDGE_STATE, WHEELSET_SAFETY)
+
+# ----------------------------------------------------------------------------- profiles
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+END_OF_STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=8,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: topic -> (message type name "package/Type", QoS profile) of every topic of the graph
+TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    GROUND_MOTION: ("vrbi_msgs/GroundMotion", STREAM_QOS),
+    RUN_INFO: ("vrbi_msgs/RunInfo", LATCHED_QOS),
+    END_OF_STREAM: ("vrbi_msgs/EndOfStream", END_OF_STREAM_QOS),
+    CONTACT_FORCES: ("vrbi_msgs/ContactForces", STREAM_QOS),
+    BRIDGE_STATE: ("vrbi_msgs/BridgeState", STREAM_QOS),
+    WHEELSET_SAFETY: ("vrbi_msgs/WheelsetSafety", STREAM_QOS),
+    DERAILMENT_STATUS: ("vrbi_msgs/DerailmentStatus", LATCHED_QOS),
+    DIAGNOSTICS: ("diagnostic_msgs/DiagnosticArray", DIAGNOSTICS_QOS),
+}
+
+
+def topic_types() -> dict[str, type]:
+    """topic -> message class of every topic in :data:`TOPICS` (imports the message packages)."""
+    import importlib
+
+    out = {}
+    for topic, (type_name, _) in TOPICS.items():
+        package, name = type_name.split("/")
+        out[topic] = getattr(importlib.import_module(f"{package}.msg"), name)
+    return out
+
+
+def qos_for(topic: str) -> QoSProfile:
+    """The QoS profile of ``topic`` (one of :data:`TOPICS`)."""
+    try:
+        return TOPICS[topic][1]
+    except KeyError:
+        raise ValueError(f"topic {topic!r} is not a topic of the vrbi graph ({', '.join(TOPICS)})") from None
