@@ -141,7 +141,7 @@ def _print_summary(s: dict) -> None:
 
 def _sweep(args, sc) -> int:
     from vrbi_ros.engine.studies.simulate import Simulation
-    from vrbi_ros.engine.studies.superposition import max_yq_against_pga
+    from vrbi_ros.engine.studies.superposition import filter_columns, max_yq_against_pga
 
     pgas = parse_range(args.pga_sweep, "--pga-sweep")
     records = [r.strip() for r in (args.record or sc.record).split(",") if r.strip()]
@@ -154,6 +154,7 @@ def _sweep(args, sc) -> int:
             _, V, H = sim.run_superposition(progress=progress)
         finally:
             progress.close()
+        V, H = filter_columns(V, H, sim.dt, sc.yq_filter_hz)
         curves[r] = max_yq_against_pga(V, H, pgas, bidir)
         rows += [{"record": r, "pga_gal": float(p), "max_yq": float(y)} for p, y in zip(pgas, curves[r])]
     summary = {"scenario": sc.name, "direction": sc.direction, "records": records, "pga_gal": pgas.tolist(),

@@ -141,3 +141,54 @@ def _checked_forces(V, H) -> tuple[np.ndarray, np.ndarray]:
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(H))):
         raise ValueError("V, H: contain NaN or infinite values")
     return V, H
+
+
+class ContactForceFilter:
+    """Causal low-pass filter of the wheel forces before the safety indices are evaluated.
+
+    Derailment quotients are judged on low-pass filtered wheel forces in practice (EN 14363
+    filters Y and Q at 20 Hz); here the filter also removes the element-passing excitation
+    of the moving contact (v / element length: 55.6 Hz at 200 km/h on 1 m elements), a
+    discretisation artefact.  A Butterworth filter (``order``, ``cutoff_hz``) in second-order
+    sections runs step by step or on whole histories with identical results; it starts at
+    rest at the initial forces ``V0, H0`` (the static state), i.e. it filters V - V0.
+
+    Parameters
+    ----------
+    dt : float
+        Time step [s].
+    cutoff_hz : float
+        -3 dB frequency [Hz]; 0 disables the filter (indices from the raw forces).
+    shape : tuple
+        Shape of one step's forces, e.g. (cars, 4, 2) or (k, cars, 4, 2).
+    V0, H0 : array of ``shape``
+        Forces at the start [N].
+    """
+
+    def __init__(self, dt: float, cutoff_hz: float, V0, H0, order: int = 2):
+        from scipy import signal
+
+        self.enabled = cutoff_hz > 0
+        self.V0, self.H0 = np.asarray(V0, dtype=float), np.asarray(H0, dtype=float)
+        if self.enabled:
+            if not cutoff_hz < 0.5 / dt:
+                raise ValueError(f"filter cutoff {cutoff_hz} Hz must be below the Nyquist frequency {0.5 / dt:g} Hz")
+            self.sos = signal.butter(order, cutoff_hz, fs=1.0 / dt, output="sos")
+            zshape = (self.sos.shape[0], 2) + self.V0.shape
+            self._zv, self._zh = np.zeros(zshape), np.zeros(zshape)
+
+    def step(self, V, H) -> tuple[np.ndarray, np.ndarray]:
+        """Filtered forces of one step (call once per step, in time order)."""
+        fv, fh = self.batch(np.asarray(V, dtype=float)[None], np.asarray(H, dtype=float)[None])
+        return fv[0], fh[0]
+
+    def batch(self, V, H) -> tuple[np.ndarray, np.ndarray]:
+        """Filtered forces of consecutive steps (n, ...shape) continuing from the previous call."""
+        from scipy import signal
+
+        V, H = np.asarray(V, dtype=float), np.asarray(H, dtype=float)
+        if not self.enabled:
+            return V, H
+        fv, self._zv = signal.sosfilt(self.sos, V - self.V0, axis=0, zi=self._zv)
+        fh, self._zh = signal.sosfilt(self.sos, H - self.H0, axis=0, zi=self._zh)
+        return fv + self.V0, fh + self.H0

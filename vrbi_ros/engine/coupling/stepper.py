@@ -132,6 +132,21 @@ class CoupledStepper:
             E[cols, np.arange(cols.size)] = 1.0
             G[:, start:start + cols.size] = self._kbar.solve(E)[dofs]
         self._G = G
+        # element pairs coupled above round-off: max |G| over their contact-DOF blocks
+        el = self.line.element_contact_dofs
+        gi = np.where(el >= 0, self._gmap[np.where(el >= 0, el, 0)], -1)
+        A = np.abs(G)
+        n_el = el.shape[0]
+        sig = np.zeros((n_el, n_el), dtype=bool)
+        covered = np.flatnonzero((gi >= 0).any(axis=1))
+        col_max = np.zeros((covered.size, A.shape[0]))
+        for r, e in enumerate(covered):
+            col_max[r] = A[gi[e][gi[e] >= 0]].max(axis=0)
+        tol = 1e-16 * A.max()
+        for c, e in enumerate(covered):
+            block = col_max[:, gi[e][gi[e] >= 0]].max(axis=1)
+            sig[covered, e] = block > tol
+        self._significant = sig
 
     def _static_equilibrium(self) -> None:
         """Coupled static state under gravity at t = 0 (monolithic sparse solve)."""
@@ -191,6 +206,7 @@ class CoupledStepper:
             raise RuntimeError(f"step to t = {t1:.6g} s is past the prepared end t_end = {self.t_end:.6g} s")
         rows = self._rows(t1)
         N, dN, d2N, dofs = rows.N, rows.dN, rows.d2N, rows.dofs
+        self._rows_now_elements = rows.element
         sysm = self.system
         h_a = a0 * self.d + a2 * self.dd + a3 * self.ddd
         h_v = a1 * self.d + a4 * self.dd + a5 * self.ddd
@@ -209,7 +225,7 @@ class CoupledStepper:
         W = self._w_rows(N, dN, d2N)                                  # (C, nc, nw, 10)
         Wz = np.einsum("cawj,cwjk->cak", W, z[dofs]).reshape(-1, k)
         S = self._interface_matrix(W, N, dofs)
-        y = sla.solve(S, Wz, check_finite=False).reshape(self.n_vehicles, -1, k)
+        y = np.linalg.solve(S, Wz).reshape(self.n_vehicles, -1, k)
         d1 = z - self._kbar.solve(self._scatter(N, dofs, y))
         N_d1, dN_d1 = self._interp(N, dofs, d1), self._interp(dN, dofs, d1)
         D_d1 = (np.einsum("ab,cbk->cak", self.Kfw + a1 * self.Cfw, N_d1)
@@ -236,18 +252,31 @@ class CoupledStepper:
         return out
 
     def _interface_matrix(self, W, N, dofs) -> np.ndarray:
-        """I + W^T K_bar^-1 U for the current contact elements (C*nc square)."""
+        """I + W^T K_bar^-1 U for the current contact elements (C*nc square).
+
+        Only wheel pairs whose elements are coupled in K_bar^-1 above round-off
+        (:attr:`_significant`) contribute; the others' blocks are below 1e-16 of the
+        largest entry (the rails' dynamic influence dies out within tens of metres on the
+        roadbed), so leaving them out changes nothing at double precision.
+        """
         C, nw, nk = self.n_vehicles, self.nw, self.nk
-        key = dofs.tobytes()
+        elements = self._rows_now_elements
+        key = elements.tobytes()
         if key != self._cache_key:
-            gi = self._gmap[dofs.reshape(-1)]
-            self._Gsub = self._G[np.ix_(gi, gi)]                         # (P, P), P = C*nw*10
+            e = elements.reshape(-1)
+            pi, pj = np.nonzero(self._significant[np.ix_(e, e)])
+            gi = self._gmap[dofs.reshape(-1, 10)]
+            self._pairs = (pi, pj, pi // nw, pi % nw)
+            self._Gblocks = self._G[gi[pi][:, :, None], gi[pj][:, None, :]]      # (P, 10, 10)
             self._cache_key = key
-        P = C * nw * 10
-        G3 = self._Gsub.reshape(P, C * nw, 10).transpose(1, 0, 2)      # (C*nw, P, 10)
-        T = np.matmul(G3, N.reshape(C * nw, nk, 10).transpose(0, 2, 1))  # (C*nw, P, nk)
-        T = T.reshape(C * nw, C, nw * 10, nk).transpose(1, 2, 0, 3).reshape(C, nw * 10, C * nw * nk)
-        S = np.matmul(W.reshape(C, nw * nk, nw * 10), T).reshape(C * nw * nk, C * nw * nk)
+        pi, pj, car_i, wheel_i = self._pairs
+        Nw = N.reshape(C * nw, nk, 10)
+        T = np.matmul(self._Gblocks, Nw[pj].transpose(0, 2, 1))                 # (P, 10, nk)
+        Wi = W.transpose(0, 2, 1, 3)[car_i, wheel_i]                             # (P, nc, 10)
+        contrib = np.matmul(Wi, T)                                               # (P, nc, nk)
+        S4 = np.zeros((C, C * nw, nw * nk, nk))
+        np.add.at(S4, (car_i, pj), contrib)
+        S = S4.transpose(0, 2, 1, 3).reshape(C * nw * nk, C * nw * nk)
         S[np.diag_indices_from(S)] += 1.0
         return S
 

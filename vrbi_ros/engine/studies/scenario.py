@@ -16,7 +16,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import ConfigError, load, param
+from ..config import ConfigError, from_mapping, load, param
 from ..paths import config_dir
 
 
@@ -40,6 +40,8 @@ class ScenarioConfig:
     duration_s: float = param(0.0, unit="s", ge=0.0, doc="run length; 0 = automatic (record end / train off the bridge)")
     after_bridge_s: float = param(0.5, unit="s", ge=0.0, doc="moving: run on after the tail leaves the bridge")
     dt_s: float = param(0.005, unit="s", gt=0.0, le=0.05, doc="solver time step")
+    yq_filter_hz: float = param(20.0, unit="Hz", ge=0.0,
+                                doc="low-pass cutoff of the wheel forces for YQ/SYQ/levels (0 = raw forces)")
     vehicle: str = param("vehicles/shinkansen300.yaml", doc="vehicle config, relative to config/ or a path")
     track_bridge: str = param("track_bridge.yaml", doc="track-bridge config, relative to config/ or a path")
     track_margin_m: float = param(15.0, unit="m", ge=0.0,
@@ -59,10 +61,8 @@ class ScenarioConfig:
     def with_overrides(self, **changes) -> "ScenarioConfig":
         """A validated copy with some fields changed (command-line overrides)."""
         changes = {k: v for k, v in changes.items() if v is not None}
-        try:
-            return dataclasses.replace(self, **changes)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"scenario {self.name}: {exc}") from None
+        return from_mapping(ScenarioConfig, {**dataclasses.asdict(self), **changes},
+                            source=f"scenario {self.name} (with overrides {sorted(changes)})")
 
 
 def resolve_config_path(name: str) -> Path:

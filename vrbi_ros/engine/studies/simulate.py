@@ -36,6 +36,7 @@ from ..vehicle import Car, Train, VehicleConfig
 from .scenario import ScenarioConfig, resolve_config_path
 
 GAL = 0.01  # [m/s^2 per gal]
+MAX_TRACK_LENGTH_M = 5000.0  # [m] longest track A modelled (a train placed beyond it is an input error)
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,8 @@ class StepResult:
     syq: np.ndarray                # (cars, 4, 2) [-]
     level: np.ndarray              # (cars, 4) 0 safe, 1 possible derailment, 2 derailment
     bridge: BridgeSample
+    filtered_vertical_force: np.ndarray = None   # (cars, 4, 2) the forces the indices use [N]
+    filtered_lateral_force: np.ndarray = None
 
 
 @dataclass
@@ -81,6 +84,8 @@ class RunResult:
     ballast_lateral: np.ndarray     # (n,) [m]
     ballast_vertical: np.ndarray    # (n,) [m]
     ground: np.ndarray              # (n, 3, 3) acc, vel, disp x, y, z
+    filtered_vertical_force: np.ndarray = None  # (n, cars, 4, 2) forces the indices use [N]
+    filtered_lateral_force: np.ndarray = None
     wall_time_s: float = 0.0
     summary: dict = field(default_factory=dict)
 
@@ -144,6 +149,10 @@ class Simulation:
         x_max = x_ws0.max() + self.speed * self.t_end
         before = max(0.0, -x_min) + sc.track_margin_m
         after = max(0.0, x_max - span) + sc.track_margin_m
+        if before + span + after > MAX_TRACK_LENGTH_M:
+            what = "first_wheelset_x_m" if sc.kind == "resting" else "cars / speed_kmh / lead_in_s"
+            raise ConfigError(f"scenario {sc.name}: {what} put the train beyond the modelled track: it would need "
+                              f"{before + span + after:.0f} m of track A (at most {MAX_TRACK_LENGTH_M:.0f} m)")
         self.system = TrackBridgeSystem(tb_cfg, track_a_before=before, track_a_after=after)
         line = TrackLine(self.system, TRACK_A)
         self.columns = columns
@@ -151,6 +160,8 @@ class Simulation:
         centres = head0 + self.train.car_offsets
         self.stepper = CoupledStepper(self.system, line, VehicleModel.from_car(self.car), centres, self.speed,
                                       self.dt, gravity=gravity, t_end=self.t_end)
+        V0, H0 = self.contact_forces()
+        self.force_filter = safety.ContactForceFilter(self.dt, sc.yq_filter_hz, V0[0], H0[0])
         self._mid = self.system.midspan_dofs()
         self._on_span = np.array([on for _, _, on in self.system.ballast_nodes], dtype=bool)
         self.step_index = 0
@@ -183,10 +194,11 @@ class Simulation:
         self.step_index = i
         return self._result(disp)
 
-    def _result(self, disp) -> StepResult:
+    def _result(self, disp, *, initial: bool = False) -> StepResult:
         V, H = self.contact_forces()
         V0, H0 = V[0], H[0]
-        res = safety.wheelset_yq(V0, H0)
+        Vf, Hf = (V0, H0) if initial else self.force_filter.step(V0, H0)
+        res = safety.wheelset_yq(Vf, Hf)
         st = self.stepper
         mid = self._mid
         dcol = st.d[:, 0]
@@ -200,16 +212,25 @@ class Simulation:
             float(dcol[mid["theta"]]), float(acol[mid["theta"]]),
             float(np.abs(lat).max()), float(np.abs(ver).max()))
         return StepResult(self.step_index, self.step_index * self.dt, V0, H0,
-                          st.wheel_x(st.t), res.yq, res.syq, res.level, bridge)
+                          st.wheel_x(st.t), res.yq, res.syq, res.level, bridge, Vf, Hf)
 
     def contact_forces(self) -> tuple[np.ndarray, np.ndarray]:
-        """V, H of every wheel in every state column: (k, cars, 4, 2) [N]."""
+        """V, H of every wheel in every state column: (k, cars, 4, 2) [N].
+
+        The car's wheelset equations include its weight; a column whose gravity factor is
+        g_k carries g_k times it (0 for the ground-motion columns of a superposition run)."""
         q, qd, qdd = self.stepper.vehicle_state()
-        return self.car.contact_forces(q, qd, qdd)
+        V, H = self.car.contact_forces(q, qd, qdd)
+        w = (1.0 - self.stepper.gravity)[:, None, None, None]
+        if np.any(w):
+            zero = np.zeros(q.shape[-1])
+            V0, H0 = self.car.contact_forces(zero, zero, zero)      # the weight alone, (4, 2)
+            V, H = V - w * V0, H - w * H0
+        return V, H
 
     def initial_result(self) -> StepResult:
         """The state at t = 0 (static equilibrium) in the form of a step result."""
-        return self._result(self.ground_sample(0)[2])
+        return self._result(self.ground_sample(0)[2], initial=True)
 
     # ------------------------------------------------------------------ batch
     def run(self, progress=None) -> RunResult:
@@ -219,7 +240,7 @@ class Simulation:
         out = {k: np.zeros(s) for k, s in (
             ("V", (n, C, 4, 2)), ("H", (n, C, 4, 2)), ("x", (n, C, 4)), ("yq", (n, C, 4)),
             ("syq", (n, C, 4, 2)), ("lvl", (n, C, 4)), ("md", (n, 4)), ("ma", (n, 4)),
-            ("bl", (n,)), ("bv", (n,)), ("g", (n, 3, 3)))}
+            ("bl", (n,)), ("bv", (n,)), ("g", (n, 3, 3)), ("Vf", (n, C, 4, 2)), ("Hf", (n, C, 4, 2)))}
         t0 = _time.perf_counter()
         if self.step_index != 0:
             raise RuntimeError("run() starts from t = 0; this simulation has already been stepped")
@@ -231,12 +252,13 @@ class Simulation:
         wall = _time.perf_counter() - t0
         result = RunResult(np.arange(n) * self.dt, out["V"], out["H"], out["x"], out["yq"], out["syq"],
                            out["lvl"].astype(np.int8), out["md"], out["ma"], out["bl"], out["bv"], out["g"],
-                           wall_time_s=wall)
+                           out["Vf"], out["Hf"], wall_time_s=wall)
         result.summary = self.summary(result)
         return result
 
     def _store(self, out, i, r: StepResult) -> None:
         out["V"][i], out["H"][i], out["x"][i] = r.vertical_force, r.lateral_force, r.wheelset_x
+        out["Vf"][i], out["Hf"][i] = r.filtered_vertical_force, r.filtered_lateral_force
         out["yq"][i], out["syq"][i], out["lvl"][i] = r.yq, np.where(np.isfinite(r.syq), r.syq, np.nan), r.level
         b = r.bridge
         out["md"][i] = [*b.midspan_displacement, b.midspan_torsion]
@@ -248,7 +270,7 @@ class Simulation:
         """The JSON summary of a run (SI; keys as documented for ``vrbi simulate --json``)."""
         sc = self.scenario
         tracker = safety.SafetyTracker(sc.cars)
-        tracker.update_batch(r.time, r.vertical_force, r.lateral_force)
+        tracker.update_batch(r.time, r.filtered_vertical_force, r.filtered_lateral_force)
         s = tracker.summary()
         V1 = r.vertical_force[:, 0, 0, :]
         ballast_max, valid = safety.linear_validity(r.ballast_lateral)
@@ -271,6 +293,7 @@ class Simulation:
             "max_syq": float(s.max_syq),
             "jump": bool(s.jump),
             "static_wheel_load_n": float(self.car.static_wheel_load()),
+            "yq_filter_hz": sc.yq_filter_hz,
             "min_vertical_contact_force_n": float(r.vertical_force.min()),
             "max_vertical_contact_force_n": float(r.vertical_force.max()),
             "wheelset1_vertical_force_n": {"left": [float(V1[:, 0].min()), float(V1[:, 0].max())],

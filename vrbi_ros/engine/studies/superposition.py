@@ -22,8 +22,17 @@ def combine(V: np.ndarray, H: np.ndarray, pga_gal: float, bidirectional: bool) -
     return np.tensordot(V, w, axes=([1], [0])), np.tensordot(H, w, axes=([1], [0]))
 
 
+def filter_columns(V: np.ndarray, H: np.ndarray, dt: float, cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """The safety filter (:class:`~vrbi_ros.engine.safety.ContactForceFilter`) applied to
+    each column (n, 3, ...): linear, so filtering the columns then combining them equals
+    filtering the combined forces."""
+    f = safety.ContactForceFilter(dt, cutoff_hz, V[0], H[0])
+    return f.batch(V, H)
+
+
 def max_yq_against_pga(V: np.ndarray, H: np.ndarray, pga_gal, bidirectional: bool) -> np.ndarray:
-    """Train index (max YQ over wheelsets and time) at each lateral PGA [gal]."""
+    """Train index (max YQ over wheelsets and time) at each lateral PGA [gal], from
+    (already filtered) force columns (n, 3, cars, 4, 2)."""
     out = []
     for p in np.atleast_1d(pga_gal):
         Vp, Hp = combine(V, H, float(p), bidirectional)

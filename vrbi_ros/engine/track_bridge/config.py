@@ -54,7 +54,7 @@ class BridgeConfig:
     mass_per_length: float = param(unit="kg/m", gt=0, doc="m_b, girder including the ballast layer")
     roll_inertia_per_length: float = param(unit="kg m^2/m", gt=0, doc="I*_b, about the x axis")
     deck_height: float = param(unit="m", ge=0, doc="h, deck surface above the centre of torsion")
-    track_offset: float = param(unit="m", gt=0, doc="l_b, track centrelines at z = +l_b (A) and -l_b (B)")
+    track_offset: float = param(unit="m", ge=0, doc="l_b, track centrelines at z = +l_b (A) and -l_b (B)")
 
 
 @dataclass(frozen=True)

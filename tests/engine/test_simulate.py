@@ -1,0 +1,167 @@
+"""Scenario runs of the coupled train-track-bridge system: statics, symmetry, linearity and
+superposition, step = batch, convergence, and bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from vrbi_ros.cli.main import main
+from vrbi_ros.engine.config import ConfigError
+from vrbi_ros.engine.studies.scenario import load_scenario
+from vrbi_ros.engine.studies.simulate import Simulation
+from vrbi_ros.engine.studies.superposition import combine
+
+W_WHEEL = (41.75 + 2 * 3.04 + 4 * 1.78) * 1e3 * 9.81 / 8   # 67 382.4375 N
+
+
+def resting(**kw):
+    return load_scenario("resting_car").with_overrides(**kw)
+
+
+def test_static_wheel_load_on_roadbed_is_exact():
+    """Exact answer: a symmetric car at rest off the bridge (flexible track on the roadbed)
+    carries (41.75 + 2*3.04 + 4*1.78) t * g / 8 = 67.38 kN on every wheel, H = 0."""
+    sim = Simulation(resting(first_wheelset_x_m=-20.0, pga_lateral_gal=0.0, duration_s=0.05))
+    r = sim.run()
+    assert W_WHEEL == pytest.approx(67382.4375)
+    np.testing.assert_allclose(r.vertical_force, W_WHEEL, rtol=1e-9)
+    assert np.abs(r.lateral_force).max() < 1e-9 * W_WHEEL
+
+
+def test_contact_forces_on_the_bridge_sum_to_the_weight():
+    """Exact answer: at rest on the flexible bridge (tracks eccentric, the girder twists) the
+    wheel loads differ slightly left/right but their sum is the car's weight, 8 x 67.38 kN;
+    H = 0 with no ground motion."""
+    sim = Simulation(resting(pga_lateral_gal=0.0, duration_s=0.5))
+    r = sim.run()
+    np.testing.assert_allclose(r.vertical_force.sum(axis=(1, 2, 3)), 8 * W_WHEEL, rtol=1e-9)
+    assert np.abs(r.lateral_force).max() < 1e-9 * W_WHEEL
+    assert np.abs(r.vertical_force / W_WHEEL - 1).max() < 1e-4
+
+
+def test_moving_train_without_ground_motion_symmetry(tmp_path):
+    """Exact answer (symmetry): with the tracks on the girder's centreline (l_b = 0) the
+    system is symmetric about the vertical plane, so a train on straight track with no
+    ground motion has H = 0 and V_L = V_R on every wheel at every step.  With the real
+    eccentric track A (l_b = 2.25 m) the girder twists under the train and H stays below
+    1e-3 of the static wheel load."""
+    from vrbi_ros.engine.paths import config_dir
+    text = (config_dir() / "track_bridge.yaml").read_text().replace("track_offset: 2.25", "track_offset: 0.0")
+    centred = tmp_path / "centred.yaml"
+    centred.write_text(text)
+    sc = load_scenario("moving_train").with_overrides(cars=2, pga_lateral_gal=0.0)
+    r = Simulation(sc.with_overrides(track_bridge=str(centred))).run()
+    assert np.abs(r.lateral_force).max() < 1e-8 * W_WHEEL
+    assert np.abs(r.vertical_force[..., 0] - r.vertical_force[..., 1]).max() < 1e-8 * W_WHEEL
+    eccentric = Simulation(sc).run()
+    assert 0 < np.abs(eccentric.lateral_force).max() < 1e-3 * W_WHEEL
+
+
+def test_resting_car_yq_proportional_to_pga():
+    """Exact answer to first order: lateral motion changes V only through roll, so the
+    resting car's max YQ doubles with the lateral PGA (20 -> 40 gal) within 1 %."""
+    base = dict(arrival="onset", lead_in_s=1.0, duration_s=6.0)
+    y20 = Simulation(resting(pga_lateral_gal=20.0, **base)).run().summary["max_yq"]
+    y40 = Simulation(resting(pga_lateral_gal=40.0, **base)).run().summary["max_yq"]
+    assert y40 / y20 == pytest.approx(2.0, rel=1e-2)
+
+
+def test_superposition_equals_separate_run():
+    """Exact answer (linearity): gravity + 60 gal lateral + vertical from one three-column run
+    equals the bi-directional single run at 60 gal, forces to 1e-9 relative."""
+    sc = resting(direction="bidirectional", pga_lateral_gal=60.0, arrival="onset", duration_s=3.0)
+    single = Simulation(sc).run()
+    _, V, H = Simulation(sc, columns="superposition").run_superposition()
+    Vp, Hp = combine(V, H, 60.0, bidirectional=True)
+    scale = np.abs(single.vertical_force).max()
+    assert np.abs(Vp - single.vertical_force).max() < 1e-9 * scale
+    assert np.abs(Hp - single.lateral_force).max() < 1e-9 * scale
+
+
+def test_step_by_step_equals_batch():
+    """Exact answer: stepping with the scenario's own ground samples reproduces run() bit for bit."""
+    sc = load_scenario("moving_train").with_overrides(cars=1, duration_s=0.3)
+    batch = Simulation(sc).run()
+    sim = Simulation(sc)
+    V = [sim.initial_result().vertical_force]
+    H = [sim.initial_result().lateral_force]
+    for i in range(1, sim.n_steps + 1):
+        r = sim.step(sim.ground_sample(i))
+        V.append(r.vertical_force)
+        H.append(r.lateral_force)
+    np.testing.assert_array_equal(np.array(V), batch.vertical_force)
+    np.testing.assert_array_equal(np.array(H), batch.lateral_force)
+
+
+def test_convergence_in_time_step_and_element_length(tmp_path):
+    """Exact answer (convergence): halving the time step and the element length changes the
+    moving train's maximum YQ by less than 2 % (3 cars at 200 km/h, tcu068 at 80 gal, to keep
+    the suite short; the 15-car figure is in docs/benchmarks.md)."""
+    from vrbi_ros.engine.paths import config_dir
+    text = (config_dir() / "track_bridge.yaml").read_text().replace("element_length: 1.0", "element_length: 0.5")
+    fine = tmp_path / "track_bridge_fine.yaml"
+    fine.write_text(text)
+    sc = load_scenario("moving_train").with_overrides(cars=3)
+    coarse = Simulation(sc).run().summary["max_yq"]
+    refined = Simulation(sc.with_overrides(dt_s=0.0025, track_bridge=str(fine))).run().summary["max_yq"]
+    assert abs(refined / coarse - 1) < 0.02
+
+
+@pytest.mark.parametrize("override, field", [
+    (dict(speed_kmh=0.0), "speed_kmh"), (dict(speed_kmh=-10.0), "speed_kmh"), (dict(cars=0), "cars"),
+])
+def test_bad_scenario_values_name_the_field(override, field):
+    """Exact answer: the error names the offending field, before any stepping."""
+    with pytest.raises(ConfigError, match=field):
+        load_scenario("moving_train").with_overrides(**override)
+
+
+def test_car_off_the_modelled_track_is_an_error():
+    """Exact answer: a car placed far beyond the modelled track is refused naming its position."""
+    with pytest.raises(ConfigError, match="first_wheelset_x_m"):
+        Simulation(resting(first_wheelset_x_m=1.0e5))
+
+
+def test_negative_or_nan_mass_in_vehicle_config_named(tmp_path):
+    """Exact answer: a negative / NaN mass in the vehicle YAML is an error naming the key."""
+    from vrbi_ros.engine.paths import config_dir
+    src = (config_dir() / "vehicles" / "shinkansen300.yaml").read_text()
+    for bad in ("-41750.0", ".nan"):
+        p = tmp_path / "veh.yaml"
+        p.write_text(src.replace("mass: 41750.0", f"mass: {bad}", 1))
+        with pytest.raises(ConfigError, match="car_body.mass"):
+            Simulation(resting(vehicle=str(p)))
+
+
+def test_simulate_cli_json_and_outputs(capsys, tmp_path):
+    """Exact answer: the documented JSON keys; resting car at 0 gal gives the 67.4 kN static
+    load; --out writes a NetCDF file with units and the figures."""
+    assert main(["simulate", "resting_car", "--pga", "0", "--duration", "0.2", "--json", "--out", str(tmp_path)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    keys = {"scenario", "record", "pga_lateral_gal", "pga_vertical_gal", "speed_kmh", "cars", "dt_s", "steps",
+            "simulated_time_s", "wall_time_s", "max_yq", "level", "max_yq_per_wheelset", "worst",
+            "static_wheel_load_n", "min_vertical_contact_force_n", "max_vertical_contact_force_n",
+            "wheelset1_vertical_force_n", "max_ballast_relative_displacement_m", "linear_validity", "outputs"}
+    assert keys <= set(s)
+    assert s["static_wheel_load_n"] == pytest.approx(67382.4375)
+    assert s["level"] == "safe" and s["steps"] == 40
+    assert set(s["wheelset1_vertical_force_n"]) == {"left", "right"}
+    nc = [p for p in s["outputs"] if p.endswith(".nc")][0]
+    from vrbi_ros.io.netcdf import read_run
+    data = read_run(nc)
+    assert data["units"]["vertical_force"] == "N" and data["vertical_force"].shape == (41, 1, 4, 2)
+    assert sum(p.endswith(".png") for p in s["outputs"]) == 2
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "moving_train", "--speed", "0"], "--speed"),
+    (["simulate", "moving_train", "--cars", "0"], "--cars"),
+    (["simulate", "nosuch"], "not found"),
+    (["simulate", "moving_train", "--record", "nosuch"], "unknown record"),
+])
+def test_simulate_bad_input_one_line(capsys, argv, message):
+    """Exact answer: exit 2, one line naming the problem."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
