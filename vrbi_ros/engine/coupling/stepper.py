@@ -36,6 +36,54 @@ from .contact import TrackLine
 from .vehicle_model import VehicleModel
 
 
+class StructureInverse:
+    """The structure's effective stiffness K_bar = K + a0 M + a1 C, factored, and its inverse
+    restricted to the contact DOFs of the elements of ``line`` between x_range [m].
+
+    Also :attr:`significant`, the element pairs whose inverse blocks exceed 1e-16 of the
+    largest entry (pairs below it contribute nothing at double precision)."""
+
+    def __init__(self, system, line: TrackLine, dt: float, x_range: tuple[float, float]):
+        self.system, self.line, self.dt = system, line, float(dt)
+        a0, a1 = NewmarkCoefficients(dt).a[:2]
+        self.kbar = BandedSPDSolver(system.K + a0 * system.M + a1 * system.C)
+        e_lo, _ = line.locate(min(x_range))
+        e_hi, _ = line.locate(max(x_range))
+        self.elements = (int(e_lo), int(e_hi))
+        dofs = np.unique(line.element_contact_dofs[int(e_lo):int(e_hi) + 1])
+        dofs = dofs[dofs >= 0]
+        self.gmap = np.full(system.ndof, -1, dtype=int)
+        self.gmap[dofs] = np.arange(dofs.size)
+        G = np.empty((dofs.size, dofs.size))
+        for start in range(0, dofs.size, 512):
+            cols = dofs[start:start + 512]
+            E = np.zeros((system.ndof, cols.size))
+            E[cols, np.arange(cols.size)] = 1.0
+            G[:, start:start + cols.size] = self.kbar.solve(E)[dofs]
+        self.G = G
+        self.significant = self._significant_pairs()
+
+    def covers(self, x_lo: float, x_hi: float) -> bool:
+        e_lo, _ = self.line.locate(x_lo)
+        e_hi, _ = self.line.locate(x_hi)
+        return self.elements[0] <= int(e_lo) and int(e_hi) <= self.elements[1]
+
+    def _significant_pairs(self) -> np.ndarray:
+        el = self.line.element_contact_dofs
+        gi = np.where(el >= 0, self.gmap[np.where(el >= 0, el, 0)], -1)
+        A = np.abs(self.G)
+        n_el = el.shape[0]
+        sig = np.zeros((n_el, n_el), dtype=bool)
+        covered = np.flatnonzero((gi >= 0).any(axis=1))
+        col_max = np.zeros((covered.size, A.shape[0]))
+        for r, e in enumerate(covered):
+            col_max[r] = A[gi[e][gi[e] >= 0]].max(axis=0)
+        tol = 1e-16 * A.max()
+        for e in covered:
+            sig[covered, e] = col_max[:, gi[e][gi[e] >= 0]].max(axis=1) > tol
+        return sig
+
+
 class CoupledStepper:
     """Vehicles moving at constant speed on a track line of a track-bridge system.
 
@@ -57,10 +105,13 @@ class CoupledStepper:
         [1, 0, 0] for gravity / lateral / vertical superposition).
     t_end : float
         Last time [s] the stepper will reach (wheels must stay on the line up to then).
+    inverse : StructureInverse, optional
+        A factorisation and inverse block computed once and shared by runs on the same
+        system and time step (the safety maps run many speeds on one system).
     """
 
     def __init__(self, system, line: TrackLine, vehicle: VehicleModel, reference_x0, speed: float, dt: float,
-                 *, gravity=(1.0,), t_end: float):
+                 *, gravity=(1.0,), t_end: float, inverse: "StructureInverse | None" = None):
         self.system, self.line, self.vehicle = system, line, vehicle
         self.x0 = np.atleast_1d(np.asarray(reference_x0, dtype=float))
         if not (np.isfinite(speed) and speed >= 0):
@@ -77,9 +128,13 @@ class CoupledStepper:
         for t in (0.0, self.t_end):
             line.locate(self.wheel_x(t))
         self._split_vehicle()
-        a0, a1 = self.coef.a[:2]
-        self._kbar = BandedSPDSolver(system.K + a0 * system.M + a1 * system.C)
-        self._prepare_inverse()
+        xs = np.concatenate([self.wheel_x(0.0).ravel(), self.wheel_x(self.t_end).ravel()])
+        if inverse is None:
+            inverse = StructureInverse(system, line, dt, (xs.min(), xs.max()))
+        elif inverse.dt != dt or inverse.system is not system or not inverse.covers(xs.min(), xs.max()):
+            raise ValueError("the shared structure inverse does not match this system, step or track range")
+        self.inverse = inverse
+        self._kbar, self._G, self._gmap, self._significant = inverse.kbar, inverse.G, inverse.gmap, inverse.significant
         self.t = 0.0
         self.n_steps = 0
         n, k, C = system.ndof, self.k, self.n_vehicles
@@ -115,38 +170,6 @@ class CoupledStepper:
         self.A2 = s**2 * self.Mww
         self.nw, self.nk = v.contact.shape
         self.field_index = v.field_index
-
-    def _prepare_inverse(self) -> None:
-        """K_bar^-1 restricted to the contact DOFs of every element the wheels cover."""
-        xs = np.concatenate([self.wheel_x(0.0).ravel(), self.wheel_x(self.t_end).ravel()])
-        e_lo, _ = self.line.locate(xs.min())
-        e_hi, _ = self.line.locate(xs.max())
-        dofs = np.unique(self.line.element_contact_dofs[int(e_lo):int(e_hi) + 1])
-        dofs = dofs[dofs >= 0]
-        self._gmap = np.full(self.system.ndof, -1, dtype=int)
-        self._gmap[dofs] = np.arange(dofs.size)
-        G = np.empty((dofs.size, dofs.size))
-        for start in range(0, dofs.size, 512):
-            cols = dofs[start:start + 512]
-            E = np.zeros((self.system.ndof, cols.size))
-            E[cols, np.arange(cols.size)] = 1.0
-            G[:, start:start + cols.size] = self._kbar.solve(E)[dofs]
-        self._G = G
-        # element pairs coupled above round-off: max |G| over their contact-DOF blocks
-        el = self.line.element_contact_dofs
-        gi = np.where(el >= 0, self._gmap[np.where(el >= 0, el, 0)], -1)
-        A = np.abs(G)
-        n_el = el.shape[0]
-        sig = np.zeros((n_el, n_el), dtype=bool)
-        covered = np.flatnonzero((gi >= 0).any(axis=1))
-        col_max = np.zeros((covered.size, A.shape[0]))
-        for r, e in enumerate(covered):
-            col_max[r] = A[gi[e][gi[e] >= 0]].max(axis=0)
-        tol = 1e-16 * A.max()
-        for c, e in enumerate(covered):
-            block = col_max[:, gi[e][gi[e] >= 0]].max(axis=1)
-            sig[covered, e] = block > tol
-        self._significant = sig
 
     def _static_equilibrium(self) -> None:
         """Coupled static state under gravity at t = 0 (monolithic sparse solve)."""

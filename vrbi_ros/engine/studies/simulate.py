@@ -100,9 +100,16 @@ class Simulation:
         ``"single"`` (one state: gravity + ground motion) or ``"superposition"``
         (three states: gravity, unit-scaled lateral, unit-scaled vertical motion), which
         the maps and PGA sweeps combine linearly.
+    track_a : (before, after), optional
+        Modelled length [m] of track A before and after the bridge, instead of the minimum
+        the scenario needs (it must hold the train; the maps use one mesh for every speed).
+    cache : dict, optional
+        Shared between Simulations: the assembled system and the structure inverse are
+        reused when the configuration, mesh and time step are the same.
     """
 
-    def __init__(self, scenario: ScenarioConfig, *, columns: str = "single"):
+    def __init__(self, scenario: ScenarioConfig, *, columns: str = "single", track_a: tuple | None = None,
+                 cache: dict | None = None):
         self.scenario = sc = scenario
         tb_cfg = load(TrackBridgeConfig, resolve_config_path(sc.track_bridge))
         veh_cfg = load(VehicleConfig, resolve_config_path(sc.vehicle))
@@ -153,13 +160,29 @@ class Simulation:
             what = "first_wheelset_x_m" if sc.kind == "resting" else "cars / speed_kmh / lead_in_s"
             raise ConfigError(f"scenario {sc.name}: {what} put the train beyond the modelled track: it would need "
                               f"{before + span + after:.0f} m of track A (at most {MAX_TRACK_LENGTH_M:.0f} m)")
-        self.system = TrackBridgeSystem(tb_cfg, track_a_before=before, track_a_after=after)
-        line = TrackLine(self.system, TRACK_A)
+        if track_a is not None:
+            if track_a[0] < before - 1e-9 or track_a[1] < after - 1e-9:
+                raise ConfigError(f"scenario {sc.name}: track A of {track_a[0]:.1f} m before / {track_a[1]:.1f} m after "
+                                  f"the bridge cannot hold the train (needs {before:.1f} / {after:.1f} m)")
+            before, after = track_a
+        cache = {} if cache is None else cache
+        key = (resolve_config_path(sc.track_bridge).resolve(), round(before, 9), round(after, 9))
+        if cache.get("system_key") != key:
+            cache.clear()
+            cache["system_key"] = key
+            cache["system"] = TrackBridgeSystem(tb_cfg, track_a_before=before, track_a_after=after)
+            cache["line"] = TrackLine(cache["system"], TRACK_A)
+        self.system = cache["system"]
+        line = cache["line"]
+        if cache.get("inverse_dt") != self.dt:
+            from ..coupling.stepper import StructureInverse
+            cache["inverse"] = StructureInverse(self.system, line, self.dt, (line.start, line.end))
+            cache["inverse_dt"] = self.dt
         self.columns = columns
         gravity = (1.0,) if columns == "single" else (1.0, 0.0, 0.0)
         centres = head0 + self.train.car_offsets
         self.stepper = CoupledStepper(self.system, line, VehicleModel.from_car(self.car), centres, self.speed,
-                                      self.dt, gravity=gravity, t_end=self.t_end)
+                                      self.dt, gravity=gravity, t_end=self.t_end, inverse=cache["inverse"])
         V0, H0 = self.contact_forces()
         self.force_filter = safety.ContactForceFilter(self.dt, sc.yq_filter_hz, V0[0], H0[0])
         self._mid = self.system.midspan_dofs()
