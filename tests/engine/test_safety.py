@@ -95,3 +95,24 @@ def test_linear_validity():
     assert peak == 0.0021 and not ok
     with pytest.raises(ValueError):
         linear_validity([np.nan])
+
+
+def test_force_filter_step_equals_batch_and_passes_static_load():
+    """Exact answer: the step-by-step low-pass recursion equals scipy's sosfilt on the whole
+    history (to 1e-12 of the signal), a constant load passes unchanged (unit DC gain), and a
+    55.6 Hz element-passing ripple is attenuated below 15 % by the 20 Hz filter."""
+    from vrbi_ros.engine.safety import ContactForceFilter
+    dt = 0.005
+    t = np.arange(2000) * dt
+    V0 = np.full((1, 4, 2), 67e3)
+    V = V0 + 5e3 * np.sin(2 * np.pi * 55.6 * t)[:, None, None, None] + 2e3 * np.sin(2 * np.pi * 1.0 * t)[:, None, None, None]
+    H = 1e3 * np.sin(2 * np.pi * 0.7 * t)[:, None, None, None] * np.ones((1, 1, 4, 2))
+    batch = ContactForceFilter(dt, 20.0, V0, np.zeros((1, 4, 2)))
+    fv, fh = batch.batch(V, H)
+    step = ContactForceFilter(dt, 20.0, V0, np.zeros((1, 4, 2)))
+    sv = np.array([step.step(V[i], H[i])[0] for i in range(t.size)])
+    assert np.abs(sv - fv).max() < 1e-12 * 67e3
+    const = ContactForceFilter(dt, 20.0, V0, np.zeros((1, 4, 2))).batch(np.repeat(V0[None], 50, 0), np.zeros((50, 1, 4, 2)))[0]
+    np.testing.assert_allclose(const, 67e3, rtol=1e-14)
+    ripple = fv[1000:] - V0 - 2e3 * np.sin(2 * np.pi * 1.0 * t[1000:])[:, None, None, None]
+    assert np.abs(ripple).max() < 0.15 * 5e3 + 0.05 * 2e3

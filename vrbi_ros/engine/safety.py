@@ -179,8 +179,19 @@ class ContactForceFilter:
 
     def step(self, V, H) -> tuple[np.ndarray, np.ndarray]:
         """Filtered forces of one step (call once per step, in time order)."""
-        fv, fh = self.batch(np.asarray(V, dtype=float)[None], np.asarray(H, dtype=float)[None])
-        return fv[0], fh[0]
+        if not self.enabled:
+            return np.asarray(V, dtype=float), np.asarray(H, dtype=float)
+        # the same second-order-section recursion as scipy.signal.sosfilt (transposed direct form II)
+        out = []
+        for x, z, x0 in ((np.asarray(V, dtype=float) - self.V0, self._zv, self.V0),
+                         (np.asarray(H, dtype=float) - self.H0, self._zh, self.H0)):
+            for i, (b0, b1, b2, _, a1, a2) in enumerate(self.sos):
+                y = b0 * x + z[i, 0]
+                z[i, 0] = b1 * x - a1 * y + z[i, 1]
+                z[i, 1] = b2 * x - a2 * y
+                x = y
+            out.append(x + x0)
+        return out[0], out[1]
 
     def batch(self, V, H) -> tuple[np.ndarray, np.ndarray]:
         """Filtered forces of consecutive steps (n, ...shape) continuing from the previous call."""

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..elements.shape import field_rows
+from ..elements.shape import hermite, linear
 
 #: positions of the 10 contact DOFs within the 12 element DOFs (u, v, w, theta, phi, psi) x 2
 CONTACT_DOFS = np.array([1, 5, 7, 11, 2, 4, 8, 10, 3, 9])
@@ -62,8 +62,6 @@ class TrackLine:
         n_el = self.x.size - 1
         full = np.stack([system.element_dofs(track, e) for e in range(n_el)])
         self.element_contact_dofs = full[:, CONTACT_DOFS]           # (n_el, 10), -1 where fixed
-        # rows of each field at a local coordinate, restricted to the contact DOFs
-        self._cols = CONTACT_DOFS
 
     @property
     def start(self) -> float:
@@ -84,17 +82,27 @@ class TrackLine:
         return e, x - self.x[e]
 
     def rows(self, x: np.ndarray) -> ContactRows:
-        """Interpolation rows (v, w, theta and x-derivatives) at points x [m], any shape."""
+        """Interpolation rows (v, w, theta and x-derivatives) at points x [m], any shape.
+
+        Columns follow CONTACT_DOFS: v uses (v1, psi1, v2, psi2) with the Hermite functions,
+        w uses (w1, phi1, w2, phi2) with the slopes' sign flipped (phi = -dw/dx), theta the
+        linear functions (no second derivative)."""
         x = np.asarray(x, dtype=float)
         e, s = self.locate(x)
         flat = s.ravel()
-        out = []
+        n, h = flat.size, self.h
+        out = np.zeros((3, n, 3, 10))
+        sign = np.array([1.0, -1.0, 1.0, -1.0])
         for deriv in (0, 1, 2):
-            r = np.stack([field_rows(flat, self.h, f, deriv if f != "theta" or deriv < 2 else 2)[:, self._cols]
-                          for f in FIELDS], axis=1)                     # (n, 3, 10)
-            out.append(r.reshape(x.shape + (3, 10)))
+            H = hermite(flat, h, deriv)
+            out[deriv, :, 0, 0:4] = H
+            out[deriv, :, 1, 4:8] = H * sign
+            if deriv < 2:
+                out[deriv, :, 2, 8:10] = linear(flat, h, deriv)
+        out = out.reshape((3,) + x.shape + (3, 10))
         dofs = self.element_contact_dofs[e]
         # a fixed DOF (-1, only at bearings of the girder) carries no displacement: zero its rows
         mask = (dofs >= 0)[..., None, :]
-        N, dN, d2N = (np.where(mask, r, 0.0) for r in out)
-        return ContactRows(e, np.where(dofs >= 0, dofs, 0), N, dN, d2N)
+        if not mask.all():
+            out = np.where(mask, out, 0.0)
+        return ContactRows(e, np.where(dofs >= 0, dofs, 0), out[0], out[1], out[2])

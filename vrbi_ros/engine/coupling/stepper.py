@@ -168,6 +168,10 @@ class CoupledStepper:
         self.A0 = a0 * self.Mww + a1 * self.Cww + self.Kww - BV @ (self.Kfw + a1 * self.Cfw)
         self.A1 = s * (2 * a1 * self.Mww + self.Cww) - s * BV @ self.Cfw
         self.A2 = s**2 * self.Mww
+        nc_, nw_, nk_ = c.size, v.contact.shape[0], v.contact.shape[1]
+        self._A_stack = np.concatenate([A.reshape(nc_, nw_, nk_) for A in (self.A0, self.A1, self.A2)],
+                                       axis=2).transpose(1, 0, 2)          # (nw, nc, 3 nk)
+        self._Kfw_eff = self.Kfw + a1 * self.Cfw
         self.nw, self.nk = v.contact.shape
         self.field_index = v.field_index
 
@@ -204,16 +208,16 @@ class CoupledStepper:
 
     def _interp(self, N: np.ndarray, dofs: np.ndarray, x: np.ndarray) -> np.ndarray:
         """N x at the contact points: (C, nc, k) from structure state x (ndof, k)."""
-        loc = x[dofs]                                           # (C, nw, 10, k)
-        return np.einsum("cwfj,cwjk->cwfk", N, loc).reshape(self.n_vehicles, -1, x.shape[1])
+        return np.matmul(N, x[dofs]).reshape(self.n_vehicles, -1, x.shape[1])   # (C, nw, nk, 10) @ (C, nw, 10, k)
 
     def _scatter(self, N: np.ndarray, dofs: np.ndarray, y: np.ndarray) -> np.ndarray:
         """N^T y: nodal forces (ndof, k) of generalized contact-DOF forces y (C, nc, k)."""
         C, nw, nk, _ = N.shape
-        contrib = np.einsum("cwfj,cwfk->cwjk", N, y.reshape(C, nw, nk, -1))
-        out = np.zeros((self.system.ndof, y.shape[-1]))
-        np.add.at(out, dofs.reshape(-1), contrib.reshape(-1, y.shape[-1]))
-        return out
+        k = y.shape[-1]
+        contrib = np.matmul(N.swapaxes(-1, -2), y.reshape(C, nw, nk, k)).reshape(-1, k)
+        idx = dofs.reshape(-1)
+        n = self.system.ndof
+        return np.stack([np.bincount(idx, weights=contrib[:, j], minlength=n) for j in range(k)], axis=1)
 
     # ------------------------------------------------------------------ stepping
     def step(self, acc: np.ndarray, vel: np.ndarray, disp: np.ndarray) -> None:
@@ -238,22 +242,20 @@ class CoupledStepper:
         hvf = a1 * self.qf + a4 * self.qfd + a5 * self.qfdd
         N_ha, N_hv, dN_hv = self._interp(N, dofs, h_a), self._interp(N, dofs, h_v), self._interp(dN, dofs, h_v)
         g = self.gravity[None, None, :]
-        r_f = (self.gf[None, :, None] * g + np.einsum("ab,cbk->cak", self.Mff, haf)
-               + np.einsum("ab,cbk->cak", self.Cff, hvf) + np.einsum("ab,cbk->cak", self.Cfw, N_hv))
-        p_hist = (np.einsum("ab,cbk->cak", self.Mww, N_ha + 2 * s * dN_hv)
-                  + np.einsum("ab,cbk->cak", self.Cww, N_hv)
-                  + np.einsum("ab,cbk->cak", self.Cwf, hvf) + self.gw[None, :, None] * g)
-        y_rhs = p_hist - np.einsum("ab,cbk->cak", self.BV, r_f)
+        r_f = self.gf[None, :, None] * g + self.Mff @ haf + self.Cff @ hvf + self.Cfw @ N_hv
+        p_hist = (self.Mww @ (N_ha + 2 * s * dN_hv) + self.Cww @ N_hv + self.Cwf @ hvf
+                  + self.gw[None, :, None] * g)
+        y_rhs = p_hist - self.BV @ r_f
         z = self._kbar.solve(r_s + self._scatter(N, dofs, y_rhs))
         W = self._w_rows(N, dN, d2N)                                  # (C, nc, nw, 10)
-        Wz = np.einsum("cawj,cwjk->cak", W, z[dofs]).reshape(-1, k)
+        C_, nw_ = self.n_vehicles, self.nw
+        Wz = np.matmul(W.reshape(C_, -1, nw_ * 10), z[dofs].reshape(C_, nw_ * 10, k)).reshape(-1, k)
         S = self._interface_matrix(W, N, dofs)
         y = np.linalg.solve(S, Wz).reshape(self.n_vehicles, -1, k)
         d1 = z - self._kbar.solve(self._scatter(N, dofs, y))
         N_d1, dN_d1 = self._interp(N, dofs, d1), self._interp(dN, dofs, d1)
-        D_d1 = (np.einsum("ab,cbk->cak", self.Kfw + a1 * self.Cfw, N_d1)
-                + s * np.einsum("ab,cbk->cak", self.Cfw, dN_d1))
-        qf1 = np.einsum("ab,cbk->cak", self.Vbar_inv, r_f - D_d1)
+        D_d1 = self._Kfw_eff @ N_d1 + s * (self.Cfw @ dN_d1)
+        qf1 = self.Vbar_inv @ (r_f - D_d1)
         # Newmark updates (structure and vehicles alike)
         gam = self.coef.gamma
         d_acc = a0 * (d1 - self.d) - a2 * self.dd - a3 * self.ddd
@@ -268,11 +270,9 @@ class CoupledStepper:
 
     def _w_rows(self, N, dN, d2N) -> np.ndarray:
         """W^T rows per vehicle: (C, nc, nw, 10) = A0 N + A1 N' + A2 N'' (block structure of N)."""
-        nc, nw, nk = self.cdofs.size, self.nw, self.nk
-        out = 0.0
-        for A, R in ((self.A0, N), (self.A1, dN), (self.A2, d2N)):
-            out = out + np.einsum("awf,cwfj->cawj", A.reshape(nc, nw, nk), R)
-        return out
+        R = np.concatenate([N, dN, d2N], axis=2).swapaxes(0, 1)            # (nw, C, 3nk, 10)
+        out = np.matmul(self._A_stack[:, None], R)                          # (nw, C, nc, 10)
+        return out.transpose(1, 2, 0, 3)
 
     def _interface_matrix(self, W, N, dofs) -> np.ndarray:
         """I + W^T K_bar^-1 U for the current contact elements (C*nc square).
@@ -289,17 +289,23 @@ class CoupledStepper:
             e = elements.reshape(-1)
             pi, pj = np.nonzero(self._significant[np.ix_(e, e)])
             gi = self._gmap[dofs.reshape(-1, 10)]
-            self._pairs = (pi, pj, pi // nw, pi % nw)
+            car_i = pi // nw
+            order = np.lexsort((pj, car_i))                  # group pairs by (row car, column wheel)
+            pi, pj, car_i = pi[order], pj[order], car_i[order]
+            new = np.ones(pi.size, dtype=bool)
+            new[1:] = (car_i[1:] != car_i[:-1]) | (pj[1:] != pj[:-1])
+            starts = np.flatnonzero(new)
+            self._pairs = (pj, car_i, pi % nw, starts, car_i[starts], pj[starts])
             self._Gblocks = self._G[gi[pi][:, :, None], gi[pj][:, None, :]]      # (P, 10, 10)
             self._cache_key = key
-        pi, pj, car_i, wheel_i = self._pairs
+        pj, car_i, wheel_i, starts, u_car, u_wheel = self._pairs
         Nw = N.reshape(C * nw, nk, 10)
-        T = np.matmul(self._Gblocks, Nw[pj].transpose(0, 2, 1))                 # (P, 10, nk)
+        T = np.matmul(self._Gblocks, Nw[pj].swapaxes(1, 2))                      # (P, 10, nk)
         Wi = W.transpose(0, 2, 1, 3)[car_i, wheel_i]                             # (P, nc, 10)
-        contrib = np.matmul(Wi, T)                                               # (P, nc, nk)
-        S4 = np.zeros((C, C * nw, nw * nk, nk))
-        np.add.at(S4, (car_i, pj), contrib)
-        S = S4.transpose(0, 2, 1, 3).reshape(C * nw * nk, C * nw * nk)
+        blocks = np.add.reduceat(np.matmul(Wi, T), starts, axis=0)               # (U, nc, nk)
+        S4 = np.zeros((C, nw * nk, C * nw, nk))
+        S4[u_car, :, u_wheel, :] = blocks
+        S = S4.reshape(C * nw * nk, C * nw * nk)
         S[np.diag_indices_from(S)] += 1.0
         return S
 

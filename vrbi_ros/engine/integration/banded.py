@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
+from scipy.linalg.lapack import dpbtrs as _dpbtrs
 
 
 def to_upper_banded(A: sp.spmatrix) -> np.ndarray:
@@ -46,5 +47,8 @@ class BandedSPDSolver:
             raise ValueError(f"matrix is not positive definite ({exc})") from None
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        """Solve A x = b for b of shape (n,) or (n, k)."""
-        return sla.cho_solve_banded((self._factor, False), b, check_finite=False)
+        """Solve A x = b for b of shape (n,) or (n, k) (LAPACK dpbtrs on the stored factor)."""
+        x, info = _dpbtrs(self._factor, b, lower=0)
+        if info != 0:
+            raise ValueError(f"banded back-substitution failed (LAPACK info {info})")
+        return x
