@@ -1,0 +1,179 @@
+"""``vrbi monitor``: watch the derailment safety of a running (or replayed) simulation.
+
+Subscribes to ``/vrbi/wheelset_safety`` (every step) and ``/vrbi/derailment_status``
+(latched, one message per change of level and one at the end) on this machine or, with the
+network options, from another host, and shows a live terminal dashboard: each car's worst
+wheelset, its YQ and level, the running maximum, and alerts as levels change.
+
+``--json-lines`` prints one JSON object per status change instead (keys ``time_s``,
+``level``, ``max_yq``, ``car``, ``wheelset``, ``current_time_s``, ``jump``, ``seq``,
+``run_id``), for scripts.  ``--fail-on LEVEL`` exits with status 3 as soon as that level
+is reached.  The monitor ends when the safety stream's end-of-stream has arrived (exit 0),
+on Ctrl-C (130), or after ``--timeout`` seconds without any message (exit 4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from .network import add_network_options, apply_network_options
+
+LEVELS = ("safe", "possible_derailment", "derailment")
+EXIT_FAIL_ON = 3
+EXIT_TIMEOUT = 4
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("monitor", help="live dashboard of YQ and derailment level of a running simulation",
+                       description=__doc__.split("\n\n")[1])
+    p.add_argument("--fail-on", choices=LEVELS[1:], help="exit 3 as soon as this level is reached")
+    p.add_argument("--json-lines", action="store_true", help="one JSON object per status change, no dashboard")
+    p.add_argument("--timeout", type=float, default=0.0, metavar="S",
+                   help="give up after S seconds without any message (0 = wait for ever)")
+    add_network_options(p)
+    p.set_defaults(func=run)
+
+
+class Watch:
+    """What the monitor has seen: per-car current state, running maxima, status changes."""
+
+    def __init__(self):
+        self.cars = 0
+        self.yq_now = []
+        self.level_now = []
+        self.car_max = []
+        self.time_s = 0.0
+        self.max_yq = 0.0
+        self.level = 0
+        self.status_seq = set()
+        self.alerts = []
+        self.samples = 0
+        self.expected = None
+        self.last_message = time.monotonic()
+
+    def on_safety(self, msg) -> None:
+        import numpy as np
+        self.last_message = time.monotonic()
+        self.samples += 1
+        n = int(msg.wheelsets_per_car) or 4
+        yq = np.asarray(msg.yq, dtype=float).reshape(-1, n)
+        level = np.asarray(msg.level, dtype=int).reshape(-1, n)
+        if self.cars != yq.shape[0]:
+            self.cars = yq.shape[0]
+            self.car_max = [0.0] * self.cars
+        self.yq_now, self.level_now = yq, level
+        self.car_max = [max(a, float(b)) for a, b in zip(self.car_max, yq.max(axis=1))]
+        self.time_s = float(msg.time_s)
+        self.max_yq = max(self.max_yq, float(msg.max_yq_so_far))
+        self.level = max(self.level, int(msg.worst_level_so_far))
+
+    def on_status(self, msg) -> dict | None:
+        """A DerailmentStatus: returns its JSON record if it is new (by seq)."""
+        self.last_message = time.monotonic()
+        if msg.seq in self.status_seq:
+            return None
+        self.status_seq.add(msg.seq)
+        rec = {"time_s": float(msg.time_s), "level": LEVELS[min(int(msg.level), 2)], "max_yq": float(msg.max_yq),
+               "car": int(msg.car), "wheelset": int(msg.wheelset), "current_time_s": float(msg.current_time_s),
+               "jump": bool(msg.jump_detected), "seq": int(msg.seq), "run_id": msg.run_id}
+        self.level = max(self.level, int(msg.level))
+        self.max_yq = max(self.max_yq, float(msg.max_yq))
+        self.alerts.append(rec)
+        return rec
+
+    def table(self):
+        from rich.table import Table
+        t = Table(title=f"vrbi monitor — t = {self.time_s:8.3f} s   max YQ {self.max_yq:.4f}   "
+                        f"level {LEVELS[self.level]}", expand=False)
+        for col in ("car", "worst wheelset", "YQ now", "level now", "max YQ so far"):
+            t.add_column(col, justify="right")
+        colours = ("green", "dark_orange", "red")
+        for c in range(self.cars):
+            w = int(self.yq_now[c].argmax())
+            lvl = int(self.level_now[c].max())
+            t.add_row(str(c + 1), str(w + 1), f"{self.yq_now[c, w]:.4f}",
+                      f"[{colours[lvl]}]{LEVELS[lvl]}[/]", f"{self.car_max[c]:.4f}")
+        for a in self.alerts[-5:]:
+            t.caption = (t.caption or "") + (f"\n{a['current_time_s']:.3f} s: {a['level']} — max YQ {a['max_yq']:.4f}"
+                                             f" at car {a['car'] + 1}, wheelset {a['wheelset'] + 1}")
+        return t
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.timeout < 0:
+        raise ValueError(f"--timeout must be >= 0 s, got {args.timeout}")
+    apply_network_options(args)
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from vrbi_ros.nodes import qos
+    from vrbi_msgs.msg import DerailmentStatus, EndOfStream, WheelsetSafety
+
+    watch = Watch()
+    state = {"end": False, "fail": False}
+    fail_level = LEVELS.index(args.fail_on) if args.fail_on else None
+    live = None
+    rclpy.init(args=None)
+    try:
+        node = rclpy.create_node("vrbi_monitor")
+
+        def on_status(msg):
+            rec = watch.on_status(msg)
+            if rec is None:
+                return
+            if args.json_lines:
+                print(json.dumps(rec), flush=True)
+            elif live is None:
+                print(f"{rec['current_time_s']:.3f} s: {rec['level']} — max YQ {rec['max_yq']:.4f} at car "
+                      f"{rec['car'] + 1}, wheelset {rec['wheelset'] + 1} (t = {rec['time_s']:.3f} s)", flush=True)
+            if fail_level is not None and int(msg.level) >= fail_level:
+                state["fail"] = True
+
+        def on_end(msg):
+            watch.last_message = time.monotonic()
+            if msg.topic == qos.WHEELSET_SAFETY:
+                watch.expected = int(msg.total_count)
+
+        node.create_subscription(WheelsetSafety, qos.WHEELSET_SAFETY, watch.on_safety, qos.STREAM_QOS)
+        node.create_subscription(DerailmentStatus, qos.DERAILMENT_STATUS, on_status, qos.LATCHED_QOS)
+        node.create_subscription(EndOfStream, qos.END_OF_STREAM, on_end, qos.END_OF_STREAM_QOS)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if not args.json_lines and sys.stdout.isatty():
+            from rich.live import Live
+            live = Live(watch.table(), refresh_per_second=5)
+            live.start()
+        end_seen_at = None
+        while True:
+            executor.spin_once(timeout_sec=0.1)
+            if live is not None and watch.cars:
+                live.update(watch.table())
+            if state["fail"]:
+                return EXIT_FAIL_ON
+            if watch.expected is not None and end_seen_at is None:
+                end_seen_at = time.monotonic()
+            if end_seen_at is not None and (watch.samples >= watch.expected or time.monotonic() - end_seen_at > 5.0):
+                # the final DerailmentStatus is published just before the end of stream; give it a moment
+                deadline = time.monotonic() + 1.0
+                while time.monotonic() < deadline:
+                    executor.spin_once(timeout_sec=0.05)
+                break
+            if args.timeout and time.monotonic() - watch.last_message > args.timeout:
+                print(f"vrbi monitor: no message for {args.timeout:g} s (ROS_DOMAIN_ID and network options?)",
+                      file=sys.stderr)
+                return EXIT_TIMEOUT
+        if state["fail"]:
+            return EXIT_FAIL_ON
+        if not args.json_lines:
+            print(f"end of run: max YQ {watch.max_yq:.4f}, level {LEVELS[watch.level]}, "
+                  f"{watch.samples} safety samples")
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        if live is not None:
+            live.stop()
+        rclpy.try_shutdown()
