@@ -14,8 +14,10 @@ MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/p
 test: $(STAMP)
 	$(VPY) -m pytest
 
+# The default scenario through the live node graph at maximum speed (bundled TCU068 at 80 gal
+# lateral, 15 cars at 200 km/h): bag and Rerun recording under bags/, summary and how to open them.
 run: $(STAMP)
-	@echo "make run: the live node graph arrives with the node-graph issue; nothing to run yet." >&2; exit 1
+	$(VENV)/bin/vrbi launch moving_train --record tcu068 --pga 80 --max-speed
 
 venv: $(STAMP)
 

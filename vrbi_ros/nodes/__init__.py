@@ -1,1 +1,157 @@
-"""ROS 2 nodes (rclpy): thin wrappers that convert messages and call the engine."""
+"""ROS 2 nodes (rclpy): thin wrappers that convert messages and call the engine.
+
+One ``Node`` subclass per module, each with a ``main(args=None)`` entry point (setup.py):
+
+=========================  =========================================================
+ground_motion_publisher    the processed record as GroundMotion, paced, flow-controlled
+vrbi_solver                one engine step per sample: ContactForces, BridgeState
+derailment_monitor         YQ from the contact forces: WheelsetSafety, DerailmentStatus
+mcap_recorder              every topic into an MCAP bag
+rerun_logger               the run in Rerun (live or .rrd)
+=========================  =========================================================
+
+Topic names and QoS: :mod:`vrbi_ros.nodes.qos`.  Message conversion: :mod:`vrbi_ros.io.messages`.
+
+What the nodes share, here:
+
+* the scenario parameters (the ground-motion publisher and the solver take the same ones, so
+  that both build the same :class:`~vrbi_ros.engine.studies.simulate.Simulation`);
+* :func:`declare` - a parameter with a descriptor giving its unit and range;
+* :func:`run_node` - the body of every ``main``: init, spin until the node says it is done,
+  wait until subscribers have acknowledged everything, shut down.  SIGINT / SIGTERM make the
+  node end its streams with an EndOfStream whose reason is ``"aborted: <node>: SIGINT"`` (or
+  SIGTERM) before it exits.  Reasons name the node where they arose ("error: vrbi_solver: ...");
+  downstream nodes pass a reason other than "completed" on unchanged.
+
+The lifecycle protocol a node follows for :func:`run_node` and for the launcher's
+single-process mode (duck typing): ``done`` (bool: its part of the run is over),
+``exit_code`` (int, 0 = fine), ``abort(reason)`` (end now, publishing EndOfStream) and
+``flush(timeout_s)`` (wait for acknowledgements).  Exit status of ``main``: 0 done, 1 the node
+stopped on an error it reported (e.g. a sequence gap), 2 bad parameters or scenario,
+128 + signal number when stopped by a signal.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+
+__all__ = ["declare", "declare_scenario_parameters", "scenario_from_parameters", "run_info_for",
+           "run_node", "GAL"]
+
+GAL = 0.01  # [m/s^2 per gal]
+
+
+def declare(node, name: str, default, description: str, *, unit: str = "", low=None, high=None,
+            constraints: str = ""):
+    """Declare parameter ``name`` on ``node`` with a descriptor (description with ``[unit]``, range)
+    and return its value.  An override outside the range fails here, naming the parameter."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    text = f"{description} [{unit}]" if unit else description
+    desc = ParameterDescriptor(name=name, description=text, additional_constraints=constraints)
+    if low is not None and high is not None:
+        if isinstance(default, bool) or not isinstance(default, (int, float)):
+            raise TypeError(f"parameter {name}: a range needs a numeric default, got {default!r}")
+        if isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    return node.declare_parameter(name, default, desc).value
+
+
+def declare_scenario_parameters(node) -> None:
+    """The scenario and its overrides, as for ``vrbi simulate`` (defaults: the scenario's own values)."""
+    declare(node, "scenario", "moving_train", "scenario: bundled name (moving_train, resting_car) or YAML path")
+    declare(node, "record", "", "ground-motion record (bundled name or file); '' = the scenario's")
+    declare(node, "pga_lateral_gal", -1.0, "lateral PGA the record is scaled to; -1 = the scenario's",
+            unit="gal", low=-1.0, high=2000.0)
+    declare(node, "direction", "", "excitation direction; '' = the scenario's",
+            constraints="'', 'lateral' or 'bidirectional'")
+    declare(node, "speed_kmh", -1.0, "train speed; -1 = the scenario's", unit="km/h", low=-1.0, high=600.0)
+    declare(node, "cars", 0, "number of cars; 0 = the scenario's", unit="-", low=0, high=64)
+    declare(node, "duration_s", -1.0, "simulated duration; 0 = automatic, -1 = the scenario's",
+            unit="s", low=-1.0, high=100000.0)
+
+
+def scenario_from_parameters(node):
+    """The :class:`ScenarioConfig` the parameters describe; ConfigError (a ValueError) names the
+    field or parameter that is wrong."""
+    from vrbi_ros.engine.config import ConfigError
+    from vrbi_ros.engine.studies.scenario import load_scenario
+
+    p = {name: node.get_parameter(name).value for name in
+         ("scenario", "record", "pga_lateral_gal", "direction", "speed_kmh", "cars", "duration_s")}
+    if p["direction"] not in ("", "lateral", "bidirectional"):
+        raise ConfigError(f"parameter direction: expected '', 'lateral' or 'bidirectional', got {p['direction']!r}")
+    for name in ("pga_lateral_gal", "speed_kmh", "duration_s"):
+        if not math.isfinite(p[name]):
+            raise ConfigError(f"parameter {name}: must be finite, got {p[name]}")
+    sc = load_scenario(p["scenario"])
+    return sc.with_overrides(record=p["record"] or None,
+                             pga_lateral_gal=p["pga_lateral_gal"] if p["pga_lateral_gal"] >= 0 else None,
+                             direction=p["direction"] or None,
+                             speed_kmh=p["speed_kmh"] if p["speed_kmh"] >= 0 else None,
+                             cars=p["cars"] or None,
+                             duration_s=p["duration_s"] if p["duration_s"] >= 0 else None)
+
+
+def run_info_for(sim, run_id: str):
+    """The RunInfo message of ``sim`` (a Simulation): PGAs as scaled and aligned for the run."""
+    from vrbi_ros import __version__
+    from vrbi_ros.io.messages import run_info_msg
+
+    acc = sim.motion.acc                       # (n, 3) engine frame: y up, z lateral
+    return run_info_msg(run_id, sim.scenario, pga_lateral_gal=float(abs(acc[:, 2]).max() / GAL),
+                        pga_vertical_gal=float(abs(acc[:, 1]).max() / GAL), duration_s=sim.t_end,
+                        software_version=__version__)
+
+
+def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
+    """Run one node in its own process; returns the exit status (see above).
+
+    With the parameter ``exit_when_done`` true (the default) the node exits when its part of the
+    run is over, after every matched subscriber has acknowledged what it sent.  The launcher sets
+    it false: the nodes then stay up (serving their transient-local history and any repair) until
+    the launcher has seen the whole run arrive and stops them with SIGINT.
+    """
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    name = getattr(node_class, "NODE_NAME", node_class.__name__)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    received: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, frame: received.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        try:
+            node = node_class()
+            exit_when_done = declare(node, "exit_when_done", True, "exit when the node's part of the run "
+                                     "is over (false: stay up until SIGINT / SIGTERM, as under the launcher)")
+        except (ValueError, FileNotFoundError, ParameterException) as exc:   # ConfigError is a ValueError
+            print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not received and not (node.done and exit_when_done):
+            executor.spin_once(timeout_sec=0.1)
+        if not received:
+            node.flush(flush_timeout_s)
+            return int(node.exit_code)
+        if not node.done:                        # interrupted mid-run: end the streams first
+            node.abort(f"aborted: {name}: {signal.Signals(received[0]).name}")
+            node.flush(min(flush_timeout_s, 2.0))
+            return 128 + received[0]
+        return int(node.exit_code)               # stopped after the run: everything was delivered
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,196 @@
+"""``vrbi launch`` end to end: the whole graph, as a user runs it, in both modes.
+
+Exact answer: the graph steps the engine with the same samples as the batch run
+``Simulation(scenario).run()`` and the monitor applies the same force filter and tracker, so
+the maximum YQ, its place and time, the level and the validity flag equal the batch summary
+(to 1e-9 relative; in fact bit for bit), and every stream holds steps + 1 messages, none lost.
+
+The launcher runs as a subprocess in the session's ROS_DOMAIN_ID (tests/conftest.py) with
+LOCALHOST discovery; bags and recordings go to the test's tmp_path.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("vrbi_msgs.msg")
+
+from vrbi_ros.engine.studies.scenario import load_scenario  # noqa: E402
+from vrbi_ros.engine.studies.simulate import Simulation  # noqa: E402
+from vrbi_ros.nodes.qos import STREAMS, TOPICS  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+LAUNCH = [sys.executable, "-m", "vrbi_ros.cli.main", "launch"]
+CORE_NODES = ("derailment_monitor", "vrbi_solver", "ground_motion_publisher")
+
+
+def launch(args, cwd: Path, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    return subprocess.run([*LAUNCH, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+
+
+def batch_summary(name: str, **overrides) -> dict:
+    return Simulation(load_scenario(name).with_overrides(**overrides)).run().summary
+
+
+def check_against_batch(summary: dict, batch: dict) -> None:
+    assert summary["ok"] and summary["end_reason"] == "completed", summary["error"]
+    assert summary["messages_lost"] == 0, summary["messages_lost_per_topic"]
+    steps = batch["steps"]
+    assert summary["steps"] == steps
+    for topic in STREAMS:
+        assert summary["messages_per_topic"][topic] == steps + 1, topic
+    assert set(summary["messages_per_topic"]) == set(TOPICS)
+    assert summary["max_yq"] == pytest.approx(batch["max_yq"], rel=1e-9, abs=0.0)
+    assert summary["level"] == batch["level"]
+    assert summary["worst"]["car"] == batch["worst"]["car"]
+    assert summary["worst"]["wheelset"] == batch["worst"]["wheelset"]
+    assert summary["worst"]["time_s"] == pytest.approx(batch["worst"]["time_s"], abs=1e-9)
+    assert summary["linear_validity"] == batch["linear_validity"]
+    assert summary["max_ballast_relative_displacement_m"] == pytest.approx(
+        batch["max_ballast_relative_displacement_m"], rel=1e-9)
+    assert summary["simulated_time_s"] == pytest.approx(batch["simulated_time_s"], abs=1e-9)
+    assert summary["wall_time_s"] > 0
+
+
+def check_outputs(summary: dict, bag: Path, rrd: Path) -> None:
+    """The paths asked for, and the files there, when the recorder / logger modules exist."""
+    for key, path, module in (("bag", bag, "mcap_recorder"), ("rrd", rrd, "rerun_logger")):
+        if summary["nodes"].get(module) is None:
+            assert summary[key] is None
+        else:
+            assert summary[key] == str(path) and path.is_file() and path.stat().st_size > 0, key
+
+
+def test_multi_process_run_matches_the_batch_run(tmp_path):
+    bag, rrd = tmp_path / "run.mcap", tmp_path / "run.rrd"
+    proc = launch(["moving_train", "--cars", 1, "--duration", 0.5, "--max-speed", "--json",
+                   "--bag", bag, "--rrd", rrd], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout)
+    assert summary["mode"] == "multi-process" and summary["rate"] == "max-speed"
+    check_against_batch(summary, batch_summary("moving_train", cars=1, duration_s=0.5))
+    assert all(summary["nodes"][n] == "exit status 0" for n in CORE_NODES), summary["nodes"]
+    check_outputs(summary, bag, rrd)
+
+
+def test_single_process_run_matches_the_batch_run(tmp_path):
+    bag, rrd = tmp_path / "one.mcap", tmp_path / "one.rrd"
+    proc = launch(["resting_car", "--duration", 0.5, "--max-speed", "--single-process", "--json",
+                   "--bag", bag, "--rrd", rrd], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout)
+    assert summary["mode"] == "single-process"
+    check_against_batch(summary, batch_summary("resting_car", duration_s=0.5))
+    assert all(summary["nodes"][n] == "ok" for n in CORE_NODES), summary["nodes"]
+    check_outputs(summary, bag, rrd)
+
+
+def test_human_summary_and_default_paths(tmp_path):
+    """Without --json: the summary lines and the bags/<run_id>.* paths (nothing recorded here)."""
+    proc = launch(["resting_car", "--duration", 0.1, "--max-speed", "--single-process", "--no-bag", "--no-rrd"],
+                  tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout
+    assert "max YQ" in out and "(safe)" in out and "messages lost: 0" in out and "linearity limit" in out
+    assert "/vrbi/contact_forces" in out and "resting_car_tcu068_80gal_" in out
+
+
+def test_malformed_scenario_fails_before_any_node_starts(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\nkind: moving\ncars: 0\nspeed_kmh: 200.0\n")
+    t0 = time.monotonic()
+    proc = launch([bad, "--max-speed"], tmp_path, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "cars" in proc.stderr and "bad.yaml" in proc.stderr
+    assert not (tmp_path / "bags").exists() and proc.stdout == ""
+    assert time.monotonic() - t0 < 30
+    proc = launch(["resting_car", "--pga", -3], tmp_path, timeout=60)
+    assert proc.returncode == 2 and "--pga" in proc.stderr
+
+
+# ----------------------------------------------------------------------------- failures and Ctrl-C
+def children(pid: int) -> dict[int, str]:
+    """pid -> command line of the live child processes of ``pid`` (Linux /proc)."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid == pid and stat.rsplit(")", 1)[1].split()[0] != "Z":
+                out[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+def start_long_run(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, str]]:
+    """A 30 s run at real time, without recorder and logger; returns once every node is up."""
+    proc = subprocess.Popen([*LAUNCH, "resting_car", "--duration", "30", "--rate", "1", "--no-bag", "--no-rrd"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    nodes: dict[int, str] = {}
+    while time.monotonic() < deadline and proc.poll() is None:
+        nodes = children(proc.pid)
+        if sum(any(n in cmd for n in CORE_NODES) for cmd in nodes.values()) == len(CORE_NODES):
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None and len(nodes) == len(CORE_NODES), f"nodes did not start: {nodes}"
+    time.sleep(3.0)                                        # let them build their models and stream
+    return proc, nodes
+
+
+def wait_gone(pids, timeout: float = 15.0) -> list[int]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        alive = [p for p in pids if Path(f"/proc/{p}").exists() and "Z" not in _state(p)]
+        if not alive:
+            return []
+        time.sleep(0.1)
+    return alive
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return "Z"
+
+
+def test_a_dead_node_makes_the_launcher_fail_naming_it(tmp_path):
+    proc, nodes = start_long_run(tmp_path)
+    try:
+        solver = next(p for p, cmd in nodes.items() if "vrbi_solver" in cmd)
+        os.kill(solver, signal.SIGKILL)
+        t0 = time.monotonic()
+        out, err = proc.communicate(timeout=30)
+        assert time.monotonic() - t0 < 15, "the launcher took too long to notice"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, err[-3000:]
+    assert "node vrbi_solver died (killed by SIGKILL)" in err
+    assert wait_gone(list(nodes)) == [], "nodes left running"
+
+
+def test_ctrl_c_stops_every_node(tmp_path):
+    proc, nodes = start_long_run(tmp_path)
+    try:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted" in err
+    assert wait_gone(list(nodes)) == [], "nodes left running"

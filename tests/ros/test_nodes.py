@@ -1,0 +1,251 @@
+"""The graph's nodes one at a time: the test plays their neighbours, by hand-built messages.
+
+In-process tests run the node under test and a test node in a private rclpy context (domain:
+the session's ROS_DOMAIN_ID, tests/conftest.py); one test runs the solver as its own process
+and feeds it a sequence gap.  Every wait is bounded.
+
+Exact answers: with the force filter off (yq_filter_hz = 0), a wheelset with V = 70 kN on both
+wheels and H = 112 kN on one has YQ = 1.6 (possible derailment); H = 175 kN gives 2.5
+(derailment).  The ground-motion publisher with window w and no acknowledgement sends exactly
+samples 0 .. w-1; each acknowledged seq a lets it go on to a + w.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("vrbi_msgs.msg")
+
+import rclpy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from vrbi_msgs.msg import (BridgeState, ContactForces, DerailmentStatus, EndOfStream, GroundMotion,  # noqa: E402
+                           RunInfo, WheelsetSafety)
+
+from vrbi_ros.engine.studies.scenario import load_scenario  # noqa: E402
+from vrbi_ros.engine.studies.simulate import Simulation  # noqa: E402
+from vrbi_ros.io import messages as M  # noqa: E402
+from vrbi_ros.nodes import qos as Q  # noqa: E402
+from vrbi_ros.nodes import run_info_for  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+TIMEOUT_S = 30.0
+
+
+class Harness:
+    """A private context with a test node; nodes under test join its executor."""
+
+    def __init__(self):
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(f"vrbi_test_harness_{os.getpid()}", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.nodes = []
+        self.received: dict[str, list] = {}
+
+    def add(self, cls, **params):
+        node = cls(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def listen(self, msg_type, topic, qos=Q.STREAM_QOS) -> list:
+        box = self.received.setdefault(topic, [])
+        self.node.create_subscription(msg_type, topic, box.append, qos)
+        return box
+
+    def publisher(self, msg_type, topic):
+        return self.node.create_publisher(msg_type, topic, Q.qos_for(topic))
+
+    def spin_until(self, done, timeout: float = TIMEOUT_S) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if done():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return done()
+
+    def spin_for(self, seconds: float) -> None:
+        self.spin_until(lambda: False, seconds)
+
+    def close(self):
+        for node in self.nodes:
+            node.destroy_node()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def eos_of(box, topic):
+    return [m for m in box if m.topic == topic]
+
+
+def short_run(duration_s=0.1):
+    sc = load_scenario("resting_car").with_overrides(duration_s=duration_s)
+    return sc, Simulation(sc)
+
+
+# ----------------------------------------------------------------------------- ground_motion_publisher
+def test_publisher_window_waits_for_the_solver(harness):
+    """window 4, no acknowledgement: samples 0..3 only; ack 0 -> 0..4; ack 20 -> all 21 + EndOfStream."""
+    from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher
+
+    samples = harness.listen(GroundMotion, Q.GROUND_MOTION)
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    info = harness.listen(RunInfo, Q.RUN_INFO, Q.LATCHED_QOS)
+    ack = harness.publisher(BridgeState, Q.BRIDGE_STATE)
+    pub = harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=0.1, rate=0.0, window=4,
+                      run_id="window-test")
+    assert harness.spin_until(lambda: len(samples) >= 4 and info)
+    harness.spin_for(0.5)
+    assert [m.seq for m in samples] == [0, 1, 2, 3]
+    assert info[0].run_id == "window-test" and info[0].cars == 1 and info[0].dt_s == 0.005
+    ack.publish(BridgeState(seq=0))
+    assert harness.spin_until(lambda: len(samples) >= 5)
+    harness.spin_for(0.3)
+    assert len(samples) == 5 and not eos
+    ack.publish(BridgeState(seq=20))
+    assert harness.spin_until(lambda: eos and len(samples) >= 21)     # topics are not ordered among them
+    assert [m.seq for m in samples] == list(range(21)) and pub.done
+    assert (eos[0].topic, eos[0].last_seq, eos[0].total_count, eos[0].reason) == (Q.GROUND_MOTION, 20, 21, "completed")
+    sc, sim = short_run()
+    for m in samples:                                   # the engine's aligned motion, sample by sample
+        for a, b in zip(M.ground_motion_from_msg(m), sim.motion.sample(m.seq)):
+            assert np.array_equal(a, b)
+
+
+def test_publisher_rate_paces_the_stream(harness):
+    """rate 1, no flow control: 0.3 s of samples take at least 0.3 s of wall time."""
+    from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher
+
+    arrivals = []
+    harness.node.create_subscription(GroundMotion, Q.GROUND_MOTION,
+                                     lambda m: arrivals.append((m.seq, time.monotonic())), Q.STREAM_QOS)
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=0.3, rate=1.0, window=0)
+    assert harness.spin_until(lambda: eos and len(arrivals) >= 61)
+    assert [s for s, _ in arrivals] == list(range(61))
+    span = arrivals[-1][1] - arrivals[0][1]
+    assert 0.3 * 0.9 <= span < 5.0, span
+
+
+# ----------------------------------------------------------------------------- vrbi_solver
+def test_solver_rejects_a_run_info_of_another_scenario(harness):
+    from vrbi_ros.nodes.vrbi_solver import VrbiSolver
+
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    sc, sim = short_run()
+    solver = harness.add(VrbiSolver, scenario="resting_car", duration_s=0.1)
+    info = run_info_for(sim, "wrong")
+    info.cars = 2
+    harness.publisher(RunInfo, Q.RUN_INFO).publish(info)
+    assert harness.spin_until(lambda: len(eos) >= 2)
+    assert solver.done and solver.exit_code == 1
+    assert "run_info does not describe" in eos[0].reason and "cars 2" in eos[0].reason
+    assert {m.topic for m in eos} == {Q.CONTACT_FORCES, Q.BRIDGE_STATE}
+
+
+def test_solver_process_stops_on_a_sequence_gap(harness):
+    """Samples 0, 1, 3: the solver steps 0 and 1, then reports the gap and exits 1."""
+    forces = harness.listen(ContactForces, Q.CONTACT_FORCES)
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    diags = harness.listen(DiagnosticArray, Q.DIAGNOSTICS, Q.DIAGNOSTICS_QOS)
+    sc, sim = short_run()
+    harness.publisher(RunInfo, Q.RUN_INFO).publish(run_info_for(sim, "gap-test"))
+    gm = harness.publisher(GroundMotion, Q.GROUND_MOTION)
+    for seq in (0, 1, 3):
+        gm.publish(M.ground_motion_to_msg(seq, seq * sim.dt, *sim.motion.sample(seq)))
+    proc = subprocess.Popen([sys.executable, "-m", "vrbi_ros.nodes.vrbi_solver", "--ros-args",
+                             "-p", "scenario:=resting_car", "-p", "duration_s:=0.1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        ok = harness.spin_until(lambda: len(eos_of(eos, Q.CONTACT_FORCES)) and proc.poll() is not None)
+        out = proc.communicate(timeout=10)[0] if proc.poll() is not None else ""
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert ok, f"solver: {proc.returncode} {out[-2000:]}"
+    assert proc.returncode == 1, out[-2000:]
+    assert [m.seq for m in forces] == [0, 1]
+    end = eos_of(eos, Q.CONTACT_FORCES)[0]
+    assert end.reason.startswith("error: vrbi_solver: sequence gap on /vrbi/ground_motion: expected seq 2, got 3")
+    assert (end.last_seq, end.total_count) == (1, 2)
+    assert any(s.level == DiagnosticStatus.ERROR and "sequence gap" in s.message for d in diags for s in d.status)
+    assert "sequence gap" in out
+
+
+# ----------------------------------------------------------------------------- derailment_monitor
+def forces_msg(seq, h_right=0.0):
+    V = np.full((1, 4, 2), 7.0e4)
+    H = np.zeros((1, 4, 2))
+    H[0, 1, 1] = h_right                                  # car 1, wheelset 2, right wheel
+    return M.contact_forces_to_msg(seq, seq * 0.005, V, H, np.zeros((1, 4)))
+
+
+def run_info(run_id="monitor-test"):
+    return RunInfo(run_id=run_id, scenario="t", record="r", cars=1, dt_s=0.005, duration_s=0.02,
+                   direction="lateral")
+
+
+def test_monitor_levels_statuses_and_end(harness):
+    """YQ 0, 0, 1.6, 2.5, 0: statuses at seq 0 (safe), 2 (possible), 3 (derailment) and the final one."""
+    from vrbi_ros.nodes.derailment_monitor import DerailmentMonitor
+
+    safety_box = harness.listen(WheelsetSafety, Q.WHEELSET_SAFETY)
+    statuses = harness.listen(DerailmentStatus, Q.DERAILMENT_STATUS, Q.STREAM_QOS)   # keep every one
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    diags = harness.listen(DiagnosticArray, Q.DIAGNOSTICS, Q.DIAGNOSTICS_QOS)
+    monitor = harness.add(DerailmentMonitor, yq_filter_hz=0.0)
+    cf = harness.publisher(ContactForces, Q.CONTACT_FORCES)
+    for seq, h in enumerate((0.0, 0.0, 1.12e5, 1.75e5, 0.0)):
+        cf.publish(forces_msg(seq, h))
+    harness.publisher(RunInfo, Q.RUN_INFO).publish(run_info())
+    harness.publisher(EndOfStream, Q.END_OF_STREAM).publish(
+        M.end_of_stream_msg(Q.CONTACT_FORCES, 4, 5, 0.02, "completed"))
+    assert harness.spin_until(lambda: eos_of(eos, Q.WHEELSET_SAFETY) and len(statuses) >= 4)
+    harness.spin_for(0.2)
+    assert [m.seq for m in safety_box] == [0, 1, 2, 3, 4]
+    yq = [M.wheelset_safety_from_msg(m)[0][0, 1] for m in safety_box]
+    assert yq == pytest.approx([0.0, 0.0, 1.6, 2.5, 0.0], rel=1e-12)
+    assert [m.worst_level_so_far for m in safety_box] == [0, 0, 1, 2, 2]
+    assert [(s.seq, s.level) for s in statuses] == [(0, 0), (1, 1), (2, 2), (3, 2)]
+    final = statuses[-1]
+    assert (final.car, final.wheelset, final.time_s, final.current_time_s) == (0, 1, 0.015, 0.02)
+    assert final.max_yq == pytest.approx(2.5, rel=1e-12) and final.run_id == "monitor-test"
+    end = eos_of(eos, Q.WHEELSET_SAFETY)[0]
+    assert (end.total_count, end.last_seq, end.reason) == (5, 4, "completed")
+    assert diags[-1].status[0].level == DiagnosticStatus.ERROR          # derailment -> ERROR
+    assert monitor.done and monitor.exit_code == 0
+
+
+def test_monitor_stops_on_a_sequence_gap(harness):
+    from vrbi_ros.nodes.derailment_monitor import DerailmentMonitor
+
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    monitor = harness.add(DerailmentMonitor)
+    harness.publisher(RunInfo, Q.RUN_INFO).publish(run_info())
+    cf = harness.publisher(ContactForces, Q.CONTACT_FORCES)
+    for seq in (0, 2):
+        cf.publish(forces_msg(seq))
+    assert harness.spin_until(lambda: eos_of(eos, Q.WHEELSET_SAFETY))
+    end = eos_of(eos, Q.WHEELSET_SAFETY)[0]
+    assert end.reason.startswith("error: derailment_monitor: sequence gap on /vrbi/contact_forces")
+    assert end.total_count == 1 and monitor.exit_code == 1

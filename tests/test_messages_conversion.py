@@ -1,0 +1,191 @@
+"""vrbi_ros.io.messages: engine <-> vrbi_msgs conversion, without any node or rclpy.init.
+
+Exact answers: the engine frame (x along, y up, z right) maps to REP 103 (x along, y left,
+z up) as x_rep = x, y_rep = -z, z_rep = y - a signed permutation, so every round trip is exact
+(compared with ``==``, not a tolerance) and a lateral force changes sign.  The per-wheel index is
+((car * wheelsets + wheelset) * 2 + side) with side 0 left, 1 right.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import datetime, timezone
+
+import numpy as np
+import pytest
+
+pytest.importorskip("vrbi_msgs.msg")
+
+from vrbi_ros.engine import safety  # noqa: E402
+from vrbi_ros.engine.studies.simulate import BridgeSample  # noqa: E402
+from vrbi_ros.io import messages as M  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+RNG = np.random.default_rng(20020101)
+
+
+def test_vectors_map_engine_axes_to_rep103():
+    """Engine (along, up, right) = (1, 2, 3) -> REP 103 (along, left, up) = (1, -3, 2)."""
+    v = M.vector3_from_engine([1.0, 2.0, 3.0])
+    assert (v.x, v.y, v.z) == (1.0, -3.0, 2.0)
+    assert M.vector3_to_engine(v).tolist() == [1.0, 2.0, 3.0]
+
+
+def test_lateral_sign():
+    """A force to the right (engine +z) is a negative REP 103 y (left)."""
+    assert M.lateral_engine_to_rep103(np.array([5.0, -2.0])).tolist() == [-5.0, 2.0]
+    assert M.lateral_rep103_to_engine(np.array([-5.0, 2.0])).tolist() == [5.0, -2.0]
+
+
+def test_stamp():
+    """1.005 s = 1 s + 5 000 000 ns; the stamp and time_s agree to 1 ns."""
+    stamp = M.time_to_stamp(1.005)
+    assert (stamp.sec, stamp.nanosec) == (1, 5_000_000)
+    assert abs(M.stamp_to_time(stamp) - 1.005) < 1e-9
+    assert (M.time_to_stamp(0.0).sec, M.time_to_stamp(0.0).nanosec) == (0, 0)
+    with pytest.raises(ValueError, match="time_s"):
+        M.time_to_stamp(-0.1)
+    with pytest.raises(ValueError, match="time_s"):
+        M.time_to_stamp(math.nan)
+
+
+def test_ground_motion_round_trip():
+    acc, vel, disp = RNG.normal(size=(3, 3))
+    msg = M.ground_motion_to_msg(7, 0.035, acc, vel, disp)
+    assert msg.seq == 7 and msg.time_s == 0.035
+    assert (msg.acceleration.x, msg.acceleration.y, msg.acceleration.z) == (acc[0], -acc[2], acc[1])
+    back = M.ground_motion_from_msg(msg)
+    for a, b in zip((acc, vel, disp), back):
+        assert np.array_equal(a, b)
+
+
+def test_contact_forces_round_trip_and_index_order():
+    cars, wheelsets = 3, 4
+    V = RNG.uniform(5e4, 9e4, size=(cars, wheelsets, 2))
+    H = RNG.normal(0.0, 5e3, size=(cars, wheelsets, 2))
+    x = RNG.uniform(0.0, 100.0, size=(cars, wheelsets))
+    msg = M.contact_forces_to_msg(12, 0.06, V, H, x)
+    assert (msg.cars, msg.wheelsets_per_car) == (cars, wheelsets)
+    car, ws, side = 2, 1, 1                               # right wheel of car 3, wheelset 2
+    k = (car * wheelsets + ws) * 2 + side
+    assert msg.vertical_force_n[k] == V[car, ws, side]
+    assert msg.lateral_force_n[k] == -H[car, ws, side]    # +y (left) in the message
+    assert msg.wheelset_position_m[car * wheelsets + ws] == x[car, ws]
+    V2, H2, x2 = M.contact_forces_from_msg(msg)
+    assert np.array_equal(V, V2) and np.array_equal(H, H2) and np.array_equal(x, x2)
+
+
+def test_contact_forces_bad_lengths_name_the_field():
+    msg = M.contact_forces_to_msg(0, 0.0, np.ones((1, 4, 2)), np.zeros((1, 4, 2)), np.zeros((1, 4)))
+    msg.cars = 2
+    with pytest.raises(ValueError, match="vertical_force_n"):
+        M.contact_forces_from_msg(msg)
+    with pytest.raises(ValueError, match="wheelset_x"):
+        M.contact_forces_to_msg(0, 0.0, np.ones((1, 4, 2)), np.zeros((1, 4, 2)), np.zeros((2, 4)))
+
+
+def test_bridge_state_round_trip():
+    """Torsion is a rotation about x, the same axis in both frames: its sign is kept."""
+    b = BridgeSample(RNG.normal(size=3), RNG.normal(size=3), 1.5e-4, -2.5e-3, 1.2e-4, 3.4e-5)
+    msg = M.bridge_state_to_msg(3, 0.015, b)
+    assert msg.midspan_torsion_rad == 1.5e-4 and msg.midspan_torsion_acceleration_radps2 == -2.5e-3
+    assert msg.midspan_displacement.y == -b.midspan_displacement[2]
+    assert msg.max_ballast_relative_displacement_m == b.ballast_lateral     # what DS-804 is checked on
+    back = M.bridge_state_from_msg(msg)
+    assert np.array_equal(back.midspan_displacement, b.midspan_displacement)
+    assert np.array_equal(back.midspan_acceleration, b.midspan_acceleration)
+    assert (back.midspan_torsion, back.midspan_torsion_acceleration, back.ballast_lateral,
+            back.ballast_vertical) == (b.midspan_torsion, b.midspan_torsion_acceleration, b.ballast_lateral,
+                                       b.ballast_vertical)
+
+
+def test_wheelset_safety_round_trip_with_unloaded_wheel():
+    """A wheel with V <= 0 has SYQ = inf, YQ reported as 2.0 and level 2 (safety module)."""
+    V = np.full((2, 4, 2), 7e4)
+    H = np.full((2, 4, 2), 1e4)
+    V[1, 3, 0] = -1.0
+    res = safety.wheelset_yq(V, H)
+    msg = M.wheelset_safety_to_msg(5, 0.025, res.yq, res.syq, res.level, float(res.yq.max()), int(res.level.max()))
+    yq, syq, level = M.wheelset_safety_from_msg(msg)
+    assert np.array_equal(yq, res.yq) and np.array_equal(syq, res.syq) and np.array_equal(level, res.level)
+    assert math.isinf(msg.syq[(1 * 4 + 3) * 2 + 0]) and msg.level[1 * 4 + 3] == 2
+    assert msg.worst_level_so_far == 2 and msg.max_yq_so_far == 2.0
+    with pytest.raises(ValueError, match="level"):
+        M.wheelset_safety_to_msg(0, 0.0, res.yq, res.syq, res.level + 3, 0.0, 0)
+
+
+def test_derailment_status_from_tracker():
+    tracker = safety.SafetyTracker(2)
+    V = np.full((2, 4, 2), 7e4)
+    H = np.zeros((2, 4, 2))
+    tracker.update(0.0, V, H)
+    H[1, 2, 1] = 1.12e5                                   # YQ = 1.6: possible derailment at t = 0.005
+    tracker.update(0.005, V, H)
+    msg = M.derailment_status_to_msg(tracker.summary(), 1, 0.005, "run")
+    assert (msg.level, msg.car, msg.wheelset, msg.time_s, msg.seq, msg.run_id) == (1, 1, 2, 0.005, 1, "run")
+    assert msg.max_yq == pytest.approx(1.6, rel=1e-12) and not msg.jump_detected
+    empty = M.derailment_status_to_msg(safety.SafetyTracker(0).summary(), 0, 0.0, "")
+    assert (empty.max_yq, empty.level, empty.car) == (0.0, 0, 0)
+
+
+def test_end_of_stream_and_run_id():
+    eos = M.end_of_stream_msg("/vrbi/ground_motion", 99, 100, 0.495, "completed")
+    assert (eos.last_seq, eos.total_count, eos.topic, eos.reason) == (99, 100, "/vrbi/ground_motion", "completed")
+    assert M.end_of_stream_msg("/t", -1, 0, 0.0, "error: x").last_seq == 0
+    when = datetime(2026, 1, 2, 3, 4, 5, tzinfo=timezone.utc)
+    assert M.make_run_id("moving_train", "tcu068", 80.0, when) == "moving_train_tcu068_80gal_20260102T030405Z"
+    assert M.make_run_id("s", "/data/my rec.AT2", 12.5, when) == "s_my_rec_12.5gal_20260102T030405Z"
+
+
+def test_engine_step_round_trip():
+    """A real engine step: contact forces and bridge state survive engine -> msg -> engine exactly."""
+    from vrbi_ros.engine.studies.scenario import load_scenario
+    from vrbi_ros.engine.studies.simulate import Simulation
+
+    sim = Simulation(load_scenario("resting_car").with_overrides(duration_s=0.02))
+    r = sim.step(sim.motion.sample(1))
+    V, H, x = M.contact_forces_from_msg(M.contact_forces_to_msg(r.step, r.time_s, r.vertical_force,
+                                                                r.lateral_force, r.wheelset_x))
+    assert np.array_equal(V, r.vertical_force) and np.array_equal(H, r.lateral_force)
+    assert np.array_equal(x, r.wheelset_x)
+    b = M.bridge_state_from_msg(M.bridge_state_to_msg(r.step, r.time_s, r.bridge))
+    assert np.array_equal(b.midspan_displacement, r.bridge.midspan_displacement)
+
+
+# ----------------------------------------------------------------------------- sequence numbers
+def test_sequence_checker_accepts_consecutive():
+    c = M.SequenceChecker("/s")
+    for seq in range(5):
+        c.check(seq)
+    assert (c.count, c.last_seq, c.next_seq) == (5, 4, 5)
+
+
+def test_sequence_checker_gap():
+    c = M.SequenceChecker("/vrbi/ground_motion")
+    c.check(0)
+    c.check(1)
+    with pytest.raises(M.SequenceError, match=r"gap on /vrbi/ground_motion: expected seq 2, got 4 \(2 sample"):
+        c.check(4)
+    assert c.count == 2                                   # the bad sample is not accepted
+
+
+@pytest.mark.parametrize("seq", [0, 1])
+def test_sequence_checker_reorder_or_duplicate(seq):
+    c = M.SequenceChecker("/s")
+    c.check(0)
+    c.check(1)
+    with pytest.raises(M.SequenceError, match="out of order"):
+        c.check(seq)
+
+
+def test_sequence_tally_counts_lost_against_end_of_stream():
+    t = M.SequenceTally("/s")
+    for seq in (0, 1, 3, 2, 5):
+        t.add(seq)
+    assert (t.received, t.out_of_order, t.lost) == (5, 1, 1)   # 4 missing below the highest seq
+    t.expected = 8
+    assert t.lost == 3 and not t.complete                      # 4, 6, 7
+    for seq in (4, 6, 7):
+        t.add(seq)
+    assert t.lost == 0 and t.complete

@@ -1,0 +1,349 @@
+"""Engine values <-> vrbi_msgs messages: pure conversion, no node, no ``rclpy.init``.
+
+The engine frame (x along the track, y up, z lateral to the right) meets REP 103 (x forward,
+y left, z up) here, and only through :func:`vrbi_ros.engine.frames.engine_to_rep103` /
+:func:`~vrbi_ros.engine.frames.rep103_to_engine`.  Both maps are signed permutations, so a
+round trip engine -> message -> engine is exact (bit for bit) for finite values.
+
+Per-wheel arrays: engine ``(cars, wheelsets, 2)`` with the last axis (left, right) flattens in
+C order to the message index ``((car * wheelsets + wheelset) * 2 + side)``, side 0 left, 1 right
+(msg_defs/msg/ContactForces.msg).  Vertical forces keep their sign (compression > 0 in both);
+lateral forces change sign: the engine's H is along +z (right), the message's along +y (left).
+
+Also here: sequence checking of the streams (:class:`SequenceChecker`, :class:`SequenceTally`),
+run identifiers and ``diagnostic_msgs`` statuses.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+import re
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3
+from vrbi_msgs.msg import (BridgeState, ContactForces, DerailmentStatus, EndOfStream, GroundMotion, RunInfo,
+                           WheelsetSafety)
+
+from vrbi_ros.engine.frames import engine_to_rep103, rep103_to_engine
+from vrbi_ros.engine.studies.simulate import BridgeSample
+
+__all__ = [
+    "time_to_stamp", "stamp_to_time", "vector3_from_engine", "vector3_to_engine",
+    "lateral_engine_to_rep103", "lateral_rep103_to_engine",
+    "ground_motion_to_msg", "ground_motion_from_msg",
+    "contact_forces_to_msg", "contact_forces_from_msg",
+    "bridge_state_to_msg", "bridge_state_from_msg",
+    "wheelset_safety_to_msg", "wheelset_safety_from_msg",
+    "derailment_status_to_msg", "end_of_stream_msg", "run_info_msg", "make_run_id",
+    "diagnostic_status", "SequenceError", "SequenceChecker", "SequenceTally",
+]
+
+_NS = 1_000_000_000
+
+
+# ----------------------------------------------------------------------------- time, vectors
+def time_to_stamp(time_s: float) -> Time:
+    """Simulation time [s] (>= 0) -> ``builtin_interfaces/Time`` (sec, nanosec rounded to 1 ns)."""
+    t = float(time_s)
+    if not (math.isfinite(t) and t >= 0.0):
+        raise ValueError(f"time_s must be finite and >= 0 s, got {time_s}")
+    ns = round(t * _NS)
+    return Time(sec=ns // _NS, nanosec=ns % _NS)
+
+
+def stamp_to_time(stamp: Time) -> float:
+    """``builtin_interfaces/Time`` -> [s]."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def vector3_from_engine(vec) -> Vector3:
+    """Engine-frame 3-vector -> ``geometry_msgs/Vector3`` in REP 103."""
+    x, y, z = engine_to_rep103(_vec3(vec, "vec"))
+    return Vector3(x=float(x), y=float(y), z=float(z))
+
+
+def vector3_to_engine(v: Vector3) -> np.ndarray:
+    """``geometry_msgs/Vector3`` in REP 103 -> engine-frame (3,) array."""
+    return rep103_to_engine(np.array([v.x, v.y, v.z]))
+
+
+def lateral_engine_to_rep103(H) -> np.ndarray:
+    """Lateral components along engine +z (right) -> along REP 103 +y (left): ``-H``."""
+    H = np.asarray(H, dtype=float)
+    vec = np.zeros(H.shape + (3,))
+    vec[..., 2] = H
+    return engine_to_rep103(vec)[..., 1]
+
+
+def lateral_rep103_to_engine(y) -> np.ndarray:
+    """Lateral components along REP 103 +y (left) -> along engine +z (right): ``-y``."""
+    y = np.asarray(y, dtype=float)
+    vec = np.zeros(y.shape + (3,))
+    vec[..., 1] = y
+    return rep103_to_engine(vec)[..., 2]
+
+
+# ----------------------------------------------------------------------------- GroundMotion
+def ground_motion_to_msg(seq: int, time_s: float, acc, vel, disp) -> GroundMotion:
+    """One ground sample (engine frame: acc [m/s^2], vel [m/s], disp [m], each (3,)) -> message."""
+    return GroundMotion(seq=int(seq), stamp=time_to_stamp(time_s), time_s=float(time_s),
+                        acceleration=vector3_from_engine(acc), velocity=vector3_from_engine(vel),
+                        displacement=vector3_from_engine(disp))
+
+
+def ground_motion_from_msg(msg: GroundMotion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Message -> (acc, vel, disp), each (3,) engine frame [SI]: the argument of ``Simulation.step``."""
+    return (vector3_to_engine(msg.acceleration), vector3_to_engine(msg.velocity),
+            vector3_to_engine(msg.displacement))
+
+
+# ----------------------------------------------------------------------------- ContactForces
+def contact_forces_to_msg(seq: int, time_s: float, vertical_force, lateral_force, wheelset_x) -> ContactForces:
+    """Contact forces of the train at one step -> message.
+
+    Parameters
+    ----------
+    vertical_force, lateral_force : array_like (cars, wheelsets, 2)
+        V [N] (compression > 0) and H [N] (engine: + to the right) of every wheel, (left, right).
+    wheelset_x : array_like (cars, wheelsets)
+        Position of every wheelset along the track [m].
+    """
+    V = np.asarray(vertical_force, dtype=float)
+    H = np.asarray(lateral_force, dtype=float)
+    x = np.asarray(wheelset_x, dtype=float)
+    if V.ndim != 3 or V.shape[-1] != 2 or H.shape != V.shape:
+        raise ValueError(f"vertical_force, lateral_force: expected equal shapes (cars, wheelsets, 2), "
+                         f"got {V.shape} and {H.shape}")
+    if x.shape != V.shape[:2]:
+        raise ValueError(f"wheelset_x: expected shape {V.shape[:2]}, got {x.shape}")
+    cars, wheelsets, _ = V.shape
+    return ContactForces(seq=int(seq), stamp=time_to_stamp(time_s), time_s=float(time_s),
+                         cars=cars, wheelsets_per_car=wheelsets,
+                         vertical_force_n=_f64(V), lateral_force_n=_f64(lateral_engine_to_rep103(H)),
+                         wheelset_position_m=_f64(x))
+
+
+def contact_forces_from_msg(msg: ContactForces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Message -> (V, H, wheelset_x): (cars, wheelsets, 2) [N], engine H (+ right), (cars, wheelsets) [m].
+
+    Raises ValueError naming the field whose length does not match ``cars`` and
+    ``wheelsets_per_car``.
+    """
+    shape = (int(msg.cars), int(msg.wheelsets_per_car))
+    V = _array(msg.vertical_force_n, "vertical_force_n", shape + (2,))
+    H = lateral_rep103_to_engine(_array(msg.lateral_force_n, "lateral_force_n", shape + (2,)))
+    x = _array(msg.wheelset_position_m, "wheelset_position_m", shape)
+    return V, H, x
+
+
+# ----------------------------------------------------------------------------- BridgeState
+def bridge_state_to_msg(seq: int, time_s: float, bridge: BridgeSample) -> BridgeState:
+    """Bridge state of one step (engine :class:`BridgeSample`) -> message.
+
+    ``max_ballast_relative_displacement_m`` carries the quantity the engine checks against the
+    DS-804 2 mm limit (the run summary's ``max_ballast_relative_displacement_m``: the lateral
+    relative displacement through the ballast, :func:`vrbi_ros.engine.safety.linear_validity`).
+    """
+    torsion = engine_to_rep103([bridge.midspan_torsion, 0.0, 0.0])[0]          # rotation about x
+    torsion_acc = engine_to_rep103([bridge.midspan_torsion_acceleration, 0.0, 0.0])[0]
+    return BridgeState(seq=int(seq), stamp=time_to_stamp(time_s), time_s=float(time_s),
+                       midspan_displacement=vector3_from_engine(bridge.midspan_displacement),
+                       midspan_acceleration=vector3_from_engine(bridge.midspan_acceleration),
+                       midspan_torsion_rad=float(torsion),
+                       midspan_torsion_acceleration_radps2=float(torsion_acc),
+                       max_ballast_relative_displacement_m=float(bridge.ballast_lateral),
+                       max_ballast_lateral_relative_displacement_m=float(bridge.ballast_lateral),
+                       max_ballast_vertical_relative_displacement_m=float(bridge.ballast_vertical))
+
+
+def bridge_state_from_msg(msg: BridgeState) -> BridgeSample:
+    """Message -> engine :class:`BridgeSample`."""
+    return BridgeSample(vector3_to_engine(msg.midspan_displacement), vector3_to_engine(msg.midspan_acceleration),
+                        float(rep103_to_engine([msg.midspan_torsion_rad, 0.0, 0.0])[0]),
+                        float(rep103_to_engine([msg.midspan_torsion_acceleration_radps2, 0.0, 0.0])[0]),
+                        float(msg.max_ballast_lateral_relative_displacement_m),
+                        float(msg.max_ballast_vertical_relative_displacement_m))
+
+
+# ----------------------------------------------------------------------------- WheelsetSafety
+def wheelset_safety_to_msg(seq: int, time_s: float, yq, syq, level, max_yq_so_far: float,
+                           worst_level_so_far: int) -> WheelsetSafety:
+    """Safety indices of one step -> message.
+
+    Parameters
+    ----------
+    yq, level : array_like (cars, wheelsets)
+        YQ [-] and level (0 safe, 1 possible derailment, 2 derailment) of every wheelset.
+    syq : array_like (cars, wheelsets, 2)
+        |H/V| [-] of every wheel (inf where the wheel is unloaded, V <= 0).
+    """
+    yq = np.asarray(yq, dtype=float)
+    syq = np.asarray(syq, dtype=float)
+    level = np.asarray(level)
+    if yq.ndim != 2 or level.shape != yq.shape or syq.shape != yq.shape + (2,):
+        raise ValueError(f"yq, level, syq: expected shapes (cars, wheelsets), (cars, wheelsets) and "
+                         f"(cars, wheelsets, 2), got {yq.shape}, {level.shape} and {syq.shape}")
+    if np.any((level < 0) | (level > 2)):
+        raise ValueError(f"level: values must be 0, 1 or 2, got {np.unique(level).tolist()}")
+    cars, wheelsets = yq.shape
+    return WheelsetSafety(seq=int(seq), stamp=time_to_stamp(time_s), time_s=float(time_s),
+                          cars=cars, wheelsets_per_car=wheelsets, yq=_f64(yq), syq=_f64(syq),
+                          level=array.array("B", level.astype(np.uint8).tobytes()),
+                          max_yq_so_far=float(max_yq_so_far), worst_level_so_far=int(worst_level_so_far))
+
+
+def wheelset_safety_from_msg(msg: WheelsetSafety) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Message -> (yq (cars, wheelsets), syq (cars, wheelsets, 2), level (cars, wheelsets) int)."""
+    shape = (int(msg.cars), int(msg.wheelsets_per_car))
+    level = np.frombuffer(bytes(msg.level), dtype=np.uint8)
+    if level.size != shape[0] * shape[1]:
+        raise ValueError(f"level: expected {shape[0] * shape[1]} values for {shape[0]} cars x {shape[1]} "
+                         f"wheelsets, got {level.size}")
+    return (_array(msg.yq, "yq", shape), _array(msg.syq, "syq", shape + (2,)),
+            level.reshape(shape).astype(int))
+
+
+# ----------------------------------------------------------------------------- latched messages
+def derailment_status_to_msg(summary, seq: int, current_time_s: float, run_id: str) -> DerailmentStatus:
+    """A :class:`vrbi_ros.engine.safety.SafetySummary` -> latched status message.
+
+    Before any step (no maximum yet: ``summary.car is None``) the time, car and wheelset are 0.
+    """
+    t = float(summary.time) if summary.time is not None else 0.0
+    return DerailmentStatus(stamp=time_to_stamp(t), time_s=t, level=int(summary.level),
+                            max_yq=float(summary.max_yq),
+                            car=int(summary.car) if summary.car is not None else 0,
+                            wheelset=int(summary.wheelset) if summary.wheelset is not None else 0,
+                            current_time_s=float(current_time_s), jump_detected=bool(summary.jump),
+                            seq=int(seq), run_id=str(run_id))
+
+
+def end_of_stream_msg(topic: str, last_seq: int, total_count: int, time_s: float, reason: str) -> EndOfStream:
+    """The EndOfStream of ``topic``: ``total_count`` samples, seq 0 .. ``last_seq``, sent up to
+    ``time_s`` [s].  With no sample sent, ``last_seq`` is 0 and ``total_count`` 0."""
+    return EndOfStream(stamp=time_to_stamp(max(0.0, time_s)), time_s=float(max(0.0, time_s)),
+                       last_seq=max(0, int(last_seq)), total_count=int(total_count),
+                       topic=str(topic), reason=str(reason))
+
+
+def run_info_msg(run_id: str, scenario, *, pga_lateral_gal: float, pga_vertical_gal: float,
+                 duration_s: float, software_version: str) -> RunInfo:
+    """RunInfo of a run of ``scenario`` (a :class:`ScenarioConfig`); PGAs [gal] as scaled for the
+    run, ``duration_s`` [s] the simulated length."""
+    return RunInfo(run_id=str(run_id), scenario=scenario.name, record=str(scenario.record),
+                   pga_lateral_gal=float(pga_lateral_gal), pga_vertical_gal=float(pga_vertical_gal),
+                   speed_kmh=float(scenario.speed_kmh), cars=int(scenario.cars), dt_s=float(scenario.dt_s),
+                   duration_s=float(duration_s), software_version=str(software_version),
+                   direction=scenario.direction)
+
+
+def make_run_id(scenario: str, record: str, pga_gal: float, when: datetime | None = None) -> str:
+    """``<scenario>_<record>_<pga>gal_<UTC timestamp>``, e.g. ``moving_train_tcu068_80gal_20260101T120000Z``;
+    characters other than letters, digits, ``.``, ``-`` and ``_`` become ``_``."""
+    when = (when or datetime.now(timezone.utc)).astimezone(timezone.utc)
+    record_name = re.sub(r"\.(at2|txt|dat|cwb)$", "", str(record).replace("\\", "/").rsplit("/", 1)[-1],
+                         flags=re.IGNORECASE)
+    text = f"{scenario}_{record_name}_{float(pga_gal):g}gal_{when.strftime('%Y%m%dT%H%M%SZ')}"
+    return re.sub(r"[^A-Za-z0-9._-]", "_", text)
+
+
+def diagnostic_status(name: str, level: int, message: str, hardware_id: str = "", values: dict | None = None
+                      ) -> DiagnosticStatus:
+    """A ``diagnostic_msgs/DiagnosticStatus``; ``level`` one of DiagnosticStatus.OK/WARN/ERROR/STALE
+    (as int 0..3 or bytes); ``values`` rendered with ``str`` (floats with repr precision)."""
+    lvl = level if isinstance(level, bytes) else bytes([int(level)])
+    kv = [KeyValue(key=str(k), value=repr(v) if isinstance(v, float) else str(v))
+          for k, v in (values or {}).items()]
+    return DiagnosticStatus(level=lvl, name=name, message=message, hardware_id=hardware_id, values=kv)
+
+
+# ----------------------------------------------------------------------------- sequence numbers
+class SequenceError(ValueError):
+    """A stream's ``seq`` jumped (samples lost) or went back (reordered or duplicated)."""
+
+
+class SequenceChecker:
+    """Strict order check of one stream: ``check(seq)`` accepts exactly the next seq (0, 1, 2, ...)
+    and raises :class:`SequenceError` for anything else, naming the stream and both numbers."""
+
+    def __init__(self, stream: str, first: int = 0):
+        self.stream = stream
+        self.next_seq = int(first)
+        self.count = 0
+
+    def check(self, seq: int) -> None:
+        seq = int(seq)
+        if seq != self.next_seq:
+            if seq > self.next_seq:
+                raise SequenceError(f"sequence gap on {self.stream}: expected seq {self.next_seq}, got {seq} "
+                                    f"({seq - self.next_seq} sample(s) missing)")
+            raise SequenceError(f"sequence out of order on {self.stream}: expected seq {self.next_seq}, "
+                                f"got {seq} (reordered or duplicated sample)")
+        self.next_seq = seq + 1
+        self.count += 1
+
+    @property
+    def last_seq(self) -> int:
+        """Seq of the last accepted sample (-1 before the first)."""
+        return self.next_seq - 1
+
+
+@dataclass
+class SequenceTally:
+    """Lenient bookkeeping of one stream for an observer (the launcher): counts what arrives,
+    and after the EndOfStream, how many of ``total_count`` samples never arrived."""
+
+    stream: str
+    received: int = 0
+    out_of_order: int = 0        # samples whose seq was not above every earlier one
+    max_seq: int = -1
+    expected: int | None = None  # total_count of the EndOfStream, once received
+    _seen: set = field(default_factory=set, repr=False)
+
+    def add(self, seq: int) -> None:
+        seq = int(seq)
+        self.received += 1
+        if seq <= self.max_seq:
+            self.out_of_order += 1
+        self.max_seq = max(self.max_seq, seq)
+        self._seen.add(seq)
+
+    @property
+    def distinct(self) -> int:
+        return len(self._seen)
+
+    @property
+    def lost(self) -> int:
+        """Samples missing: of ``expected`` (after the EndOfStream) or below the highest seq seen."""
+        total = self.expected if self.expected is not None else self.max_seq + 1
+        inside = self.distinct if self.max_seq < total else sum(1 for s in self._seen if s < total)
+        return max(0, total - inside)
+
+    @property
+    def complete(self) -> bool:
+        """EndOfStream received and every one of its samples too."""
+        return self.expected is not None and self.lost == 0
+
+
+# ----------------------------------------------------------------------------- helpers
+def _f64(a) -> array.array:
+    return array.array("d", np.ascontiguousarray(a, dtype=np.float64).tobytes())
+
+
+def _array(values, name: str, shape: tuple) -> np.ndarray:
+    a = np.frombuffer(values, dtype=np.float64) if isinstance(values, array.array) else np.asarray(values, float)
+    if a.size != int(np.prod(shape)):
+        raise ValueError(f"{name}: expected {int(np.prod(shape))} values for shape {shape}, got {a.size}")
+    return a.reshape(shape).copy()
+
+
+def _vec3(vec, name: str) -> np.ndarray:
+    v = np.asarray(vec, dtype=float)
+    if v.shape != (3,):
+        raise ValueError(f"{name}: expected a 3-vector, got shape {v.shape}")
+    return v

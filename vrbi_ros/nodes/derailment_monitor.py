@@ -1,0 +1,202 @@
+"""Node ``derailment_monitor``: derailment safety (YQ) from the wheel-rail contact forces.
+
+Subscribes
+    ``/vrbi/contact_forces`` (the solver's stream), ``/vrbi/run_info`` (for the run id),
+    ``/vrbi/end_of_stream``.
+Publishes
+    ``/vrbi/wheelset_safety`` (WheelsetSafety, one per ContactForces, same seq): YQ, SYQ and
+    level of every wheelset (:func:`vrbi_ros.engine.safety.wheelset_yq`), and the running
+    maximum YQ and worst level (:class:`vrbi_ros.engine.safety.SafetyTracker`), all from the
+    wheel forces low-passed at ``yq_filter_hz`` (:class:`vrbi_ros.engine.safety.ContactForceFilter`,
+    starting at rest at the forces of seq 0, as the engine's batch run does);
+    ``/vrbi/derailment_status`` (DerailmentStatus, latched): at the first sample, at every
+    change of the worst level, and once at the end (the run's maximum YQ, where and when);
+    ``/diagnostics``: the status for standard ROS tools (OK safe, WARN possible derailment,
+    ERROR derailment), periodically and at every status;
+    ``/vrbi/end_of_stream`` (topic ``/vrbi/wheelset_safety``) after the final status: the run's
+    last word.  Its reason is the solver's when that is not "completed".
+
+Sequence numbers are checked as in the solver: a gap or reordering is reported and stops the
+monitor (exit status 1).  The YQ is computed here from the (raw) forces the solver publishes;
+the filter's time step is RunInfo's ``dt_s``, so samples wait for the RunInfo.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import deque
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from std_msgs.msg import Header
+from vrbi_msgs.msg import ContactForces, DerailmentStatus, EndOfStream, RunInfo, WheelsetSafety
+
+from vrbi_ros.engine import safety
+from vrbi_ros.io.messages import (SequenceChecker, SequenceError, contact_forces_from_msg, derailment_status_to_msg,
+                                  diagnostic_status, end_of_stream_msg, time_to_stamp, wheelset_safety_to_msg)
+from vrbi_ros.nodes import declare, run_node
+from vrbi_ros.nodes.qos import (CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,
+                                END_OF_STREAM_QOS, LATCHED_QOS, RUN_INFO, STREAM_QOS, WHEELSET_SAFETY)
+
+_DIAGNOSTIC_LEVEL = {safety.SAFE: DiagnosticStatus.OK, safety.POSSIBLE_DERAILMENT: DiagnosticStatus.WARN,
+                     safety.DERAILMENT: DiagnosticStatus.ERROR}
+
+
+class DerailmentMonitor(Node):
+    """Turns ContactForces into WheelsetSafety, DerailmentStatus and diagnostics."""
+
+    NODE_NAME = "derailment_monitor"
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE_NAME, **kwargs)
+        period = declare(self, "diagnostics_period_s", 1.0, "period of the /diagnostics status",
+                         unit="s", low=0.05, high=3600.0)
+        self.yq_filter_hz = declare(self, "yq_filter_hz", 20.0, "low-pass cutoff of the wheel forces for "
+                                    "YQ, SYQ and levels (the scenario's yq_filter_hz); 0 = raw forces",
+                                    unit="Hz", low=0.0, high=10000.0)
+        self.done = False
+        self.exit_code = 0
+        self.reason = ""
+        self.run_id = ""
+        self.checker = SequenceChecker(CONTACT_FORCES)
+        self.tracker: safety.SafetyTracker | None = None
+        self.force_filter: safety.ContactForceFilter | None = None
+        self.dt: float | None = None             # [s] from RunInfo
+        self._pending: deque = deque()           # ContactForces received before the RunInfo
+        self._shape: tuple[int, int] | None = None
+        self._status_seq = 0
+        self._status_level = -1                  # worst level of the last status published
+        self._last_time = 0.0
+        self._upstream_total: int | None = None
+        self._upstream_reason = ""
+
+        self._safety_pub = self.create_publisher(WheelsetSafety, WHEELSET_SAFETY, STREAM_QOS)
+        self._status_pub = self.create_publisher(DerailmentStatus, DERAILMENT_STATUS, LATCHED_QOS)
+        self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.create_subscription(RunInfo, RUN_INFO, self._on_run_info, LATCHED_QOS)
+        self.create_subscription(EndOfStream, END_OF_STREAM, self._on_end_of_stream, END_OF_STREAM_QOS)
+        self.create_subscription(ContactForces, CONTACT_FORCES, self._on_contact_forces, STREAM_QOS)
+        self._timer = self.create_timer(period, self._publish_diagnostics)
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_run_info(self, msg: RunInfo) -> None:
+        if self.dt is not None or self.done:
+            return
+        self.run_id, self.dt = msg.run_id, float(msg.dt_s)
+        while self._pending and not self.done:
+            self._consume(self._pending.popleft())
+
+    def _on_end_of_stream(self, msg: EndOfStream) -> None:
+        if msg.topic != CONTACT_FORCES or self.done or self._upstream_total is not None:
+            return
+        self._upstream_total, self._upstream_reason = int(msg.total_count), msg.reason
+        self._maybe_finish()
+
+    def _on_contact_forces(self, msg: ContactForces) -> None:
+        if self.done:
+            return
+        if self.dt is None:
+            self._pending.append(msg)
+            return
+        self._consume(msg)
+
+    def _consume(self, msg: ContactForces) -> None:
+        try:
+            self.checker.check(msg.seq)
+            V, H, _ = contact_forces_from_msg(msg)
+            if self._shape is None:
+                self._shape = V.shape[:2]
+                self.tracker = safety.SafetyTracker(*self._shape)
+                self.force_filter = safety.ContactForceFilter(self.dt, self.yq_filter_hz, V, H)
+                Vf, Hf = V, H                    # seq 0: the static state, where the filter starts
+            elif V.shape[:2] != self._shape:
+                raise ValueError(f"train changed from {self._shape} to {V.shape[:2]} (cars, wheelsets) "
+                                 f"at seq {msg.seq}")
+            else:
+                Vf, Hf = self.force_filter.step(V, H)
+        except ValueError as exc:                # SequenceError is a ValueError; also a bad cutoff
+            self._fail(str(exc))
+            return
+        res = safety.wheelset_yq(Vf, Hf)
+        self.tracker.update(msg.time_s, Vf, Hf)
+        s = self.tracker.summary()
+        self._safety_pub.publish(wheelset_safety_to_msg(msg.seq, msg.time_s, res.yq, res.syq, res.level,
+                                                        s.max_yq, s.level))
+        self._last_time = msg.time_s
+        if s.level != self._status_level:
+            if self._status_level >= 0:
+                self.get_logger().warning(f"level {safety.level_name(s.level)} at t = {msg.time_s:.3f} s "
+                                          f"(max YQ {s.max_yq:.4f})")
+            self._publish_status(s)
+        self._maybe_finish()
+
+    # ------------------------------------------------------------------ status
+    def _summary(self):
+        if self.tracker is not None:
+            return self.tracker.summary()
+        return safety.SafetyTracker(0).summary()   # nothing received: no maximum yet
+
+    def _publish_status(self, s) -> None:
+        self._status_pub.publish(derailment_status_to_msg(s, self._status_seq, self._last_time, self.run_id))
+        self._status_seq += 1
+        self._status_level = s.level
+        self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        s = self._summary()
+        where = (f" at car {s.car + 1}, wheelset {s.wheelset + 1}, t = {s.time:.3f} s"
+                 if s.car is not None else "")
+        if self.done and self.reason != "completed":
+            level, message = DiagnosticStatus.ERROR, f"{self.reason}; max YQ {s.max_yq:.4f}{where}"
+        else:
+            level, message = _DIAGNOSTIC_LEVEL[s.level], f"{s.level_name}: max YQ {s.max_yq:.4f}{where}"
+        status = diagnostic_status(f"vrbi: {self.NODE_NAME}", level, message, self.run_id, {
+            "max_yq": s.max_yq, "level": s.level_name, "car": "" if s.car is None else s.car,
+            "wheelset": "" if s.wheelset is None else s.wheelset, "time_s": "" if s.time is None else s.time,
+            "jump": s.jump, "samples": self.checker.count, "simulated_time_s": self._last_time,
+            "run_ended": self.done})
+        header = Header(stamp=time_to_stamp(self._last_time), frame_id="")
+        self._diag_pub.publish(DiagnosticArray(header=header, status=[status]))
+
+    # ------------------------------------------------------------------ lifecycle
+    def _maybe_finish(self) -> None:
+        if self.done or self._upstream_total is None or self.checker.count < self._upstream_total:
+            return
+        self._finish(self._upstream_reason)
+
+    def _fail(self, reason: str) -> None:
+        self.get_logger().error(reason)
+        self.exit_code = 1
+        self._finish(f"error: {self.NODE_NAME}: {reason}")
+
+    def _finish(self, reason: str) -> None:
+        self.reason = reason
+        self.done = True
+        self._timer.cancel()
+        s = self._summary()
+        self._publish_status(s)                  # the final status, then the end of the stream
+        n = self.checker.count
+        self._eos_pub.publish(end_of_stream_msg(WHEELSET_SAFETY, n - 1, n, self._last_time, reason))
+        log = self.get_logger().info if reason == "completed" else self.get_logger().warning
+        log(f"{n} samples, max YQ {s.max_yq:.4f} ({s.level_name}): {reason}")
+
+    def abort(self, reason: str) -> None:
+        """End now: final status and EndOfStream with ``reason``."""
+        if not self.done:
+            self._finish(reason)
+
+    def flush(self, timeout_s: float) -> bool:
+        """Wait until every subscriber has acknowledged everything sent (at most ``timeout_s``)."""
+        from rclpy.duration import Duration
+
+        return all(p.wait_for_all_acked(Duration(seconds=timeout_s))
+                   for p in (self._safety_pub, self._status_pub, self._eos_pub, self._diag_pub))
+
+
+def main(args=None) -> int:
+    return run_node(DerailmentMonitor, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

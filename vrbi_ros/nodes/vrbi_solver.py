@@ -1,0 +1,203 @@
+"""Node ``vrbi_solver``: one step of the coupled train-track-bridge engine per ground sample.
+
+Subscribes
+    ``/vrbi/run_info`` (latched; checked against the solver's own scenario before any step),
+    ``/vrbi/ground_motion`` (the stream it steps on), ``/vrbi/end_of_stream``.
+Publishes, for every sample seq i (i = 0 is the static state at t = 0)
+    ``/vrbi/contact_forces`` (ContactForces, seq i) and ``/vrbi/bridge_state`` (BridgeState,
+    seq i - also the acknowledgement the ground-motion publisher's flow control waits for);
+    then an EndOfStream for each of the two streams, ``/diagnostics`` (status of the solver).
+
+The sequence is checked strictly: the samples must arrive as seq 0, 1, 2, ... .  A gap (a lost
+sample) or a reordering is an error: the solver logs it, publishes an ERROR diagnostic and
+EndOfStreams with ``reason = "error: vrbi_solver: sequence gap on ..."``, and stops (exit
+status 1) - it never skips a sample.  So do a RunInfo that does not describe the solver's own scenario, a
+sample whose time is not seq x dt, and more samples than the run has.
+
+The solver builds its :class:`Simulation` from the same scenario parameters as the publisher
+(:func:`vrbi_ros.nodes.declare_scenario_parameters`) and steps it with the received samples:
+the numbers are those of the engine's batch run ``Simulation(scenario).run()``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from vrbi_msgs.msg import BridgeState, ContactForces, EndOfStream, GroundMotion, RunInfo
+
+from vrbi_ros.engine.studies.simulate import Simulation
+from vrbi_ros.io.messages import (SequenceChecker, SequenceError, bridge_state_to_msg, contact_forces_to_msg,
+                                  diagnostic_status, end_of_stream_msg, ground_motion_from_msg, time_to_stamp)
+from vrbi_ros.nodes import declare, declare_scenario_parameters, run_info_for, run_node, scenario_from_parameters
+from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,
+                                END_OF_STREAM_QOS, GROUND_MOTION, LATCHED_QOS, RUN_INFO, STREAM_QOS)
+
+_RUN_INFO_FLOATS = ("pga_lateral_gal", "pga_vertical_gal", "speed_kmh", "dt_s", "duration_s")
+_RUN_INFO_EXACT = ("scenario", "record", "cars", "direction")
+
+
+class VrbiSolver(Node):
+    """Steps the engine once per GroundMotion sample and publishes contact forces and bridge state."""
+
+    NODE_NAME = "vrbi_solver"
+
+    def __init__(self, **kwargs):
+        super().__init__(self.NODE_NAME, **kwargs)
+        declare_scenario_parameters(self)
+        period = declare(self, "diagnostics_period_s", 1.0, "period of the /diagnostics status",
+                         unit="s", low=0.05, high=3600.0)
+        self.sim = Simulation(scenario_from_parameters(self))
+        self.n_steps = self.sim.n_steps
+        self.dt = self.sim.dt
+        self.expected_info = run_info_for(self.sim, "")
+        self.done = False
+        self.exit_code = 0
+        self.run_id = ""
+        self.reason = ""
+        self.checker = SequenceChecker(GROUND_MOTION)
+        self._pending: deque = deque()           # samples received before the RunInfo
+        self._run_info_ok = False
+        self._upstream_total: int | None = None  # total_count of the publisher's EndOfStream
+        self._upstream_reason = ""
+        self._last_time = 0.0
+        self._step_wall = 0.0
+
+        self._forces_pub = self.create_publisher(ContactForces, CONTACT_FORCES, STREAM_QOS)
+        self._bridge_pub = self.create_publisher(BridgeState, BRIDGE_STATE, STREAM_QOS)
+        self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
+        self.create_subscription(RunInfo, RUN_INFO, self._on_run_info, LATCHED_QOS)
+        self.create_subscription(EndOfStream, END_OF_STREAM, self._on_end_of_stream, END_OF_STREAM_QOS)
+        self.create_subscription(GroundMotion, GROUND_MOTION, self._on_ground_motion, STREAM_QOS)
+        self._timer = self.create_timer(period, self._publish_diagnostics)
+        self.get_logger().info(f"ready: {self.sim.scenario.name}, {self.sim.scenario.cars} car(s), "
+                               f"{self.n_steps} steps of {self.dt} s")
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_run_info(self, msg: RunInfo) -> None:
+        if self.done or self._run_info_ok:
+            return
+        wrong = [f"{k} {getattr(msg, k)!r} (solver: {getattr(self.expected_info, k)!r})" for k in _RUN_INFO_EXACT
+                 if getattr(msg, k) != getattr(self.expected_info, k)]
+        wrong += [f"{k} {getattr(msg, k)!r} (solver: {getattr(self.expected_info, k)!r})" for k in _RUN_INFO_FLOATS
+                  if abs(getattr(msg, k) - getattr(self.expected_info, k)) > 1e-9 * max(1.0, abs(getattr(msg, k)))]
+        if wrong:
+            self._fail("run_info does not describe the solver's scenario: " + "; ".join(wrong))
+            return
+        self._run_info_ok = True
+        self.run_id = msg.run_id
+        while self._pending and not self.done:
+            self._consume(self._pending.popleft())
+
+    def _on_ground_motion(self, msg: GroundMotion) -> None:
+        if self.done:
+            return
+        if not self._run_info_ok:
+            self._pending.append(msg)
+            return
+        self._consume(msg)
+
+    def _on_end_of_stream(self, msg: EndOfStream) -> None:
+        if msg.topic != GROUND_MOTION or self.done or self._upstream_total is not None:
+            return
+        self._upstream_total, self._upstream_reason = int(msg.total_count), msg.reason
+        self._maybe_finish()
+
+    # ------------------------------------------------------------------ stepping
+    def _consume(self, msg: GroundMotion) -> None:
+        try:
+            self.checker.check(msg.seq)
+        except SequenceError as exc:
+            self._fail(str(exc))
+            return
+        i = int(msg.seq)
+        if i > self.n_steps:
+            self._fail(f"sample seq {i} beyond the run's last step {self.n_steps}")
+            return
+        if abs(msg.time_s - i * self.dt) > 1e-9 * max(1.0, i * self.dt):
+            self._fail(f"sample seq {i} has time {msg.time_s!r} s, expected {i * self.dt!r} s (seq x dt)")
+            return
+        t0 = time.perf_counter()
+        result = self.sim.initial_result() if i == 0 else self.sim.step(ground_motion_from_msg(msg))
+        self._step_wall += time.perf_counter() - t0
+        self._forces_pub.publish(contact_forces_to_msg(i, result.time_s, result.vertical_force,
+                                                       result.lateral_force, result.wheelset_x))
+        self._bridge_pub.publish(bridge_state_to_msg(i, result.time_s, result.bridge))
+        self._last_time = result.time_s
+        if i == 0:
+            self._publish_diagnostics()
+        self._maybe_finish()
+
+    def _maybe_finish(self) -> None:
+        """End when the last step is done, or when the publisher's stream ended and all of it is
+        stepped (an upstream reason other than "completed" is passed on unchanged)."""
+        stepped = self.checker.count
+        if self.done:
+            return
+        if stepped == self.n_steps + 1:
+            self._finish("completed")
+        elif self._upstream_total is not None and stepped >= self._upstream_total:
+            if self._upstream_reason == "completed":
+                self._fail(f"the ground motion ended after {stepped} of {self.n_steps + 1} samples")
+            else:
+                self._finish(self._upstream_reason)
+
+    # ------------------------------------------------------------------ lifecycle
+    def _fail(self, reason: str) -> None:
+        self.get_logger().error(reason)
+        self.exit_code = 1
+        self._finish(f"error: {self.NODE_NAME}: {reason}")
+
+    def _finish(self, reason: str) -> None:
+        self.reason = reason
+        n = self.checker.count
+        for topic in (CONTACT_FORCES, BRIDGE_STATE):
+            self._eos_pub.publish(end_of_stream_msg(topic, n - 1, n, self._last_time, reason))
+        self._timer.cancel()
+        self.done = True
+        self._publish_diagnostics()
+        log = self.get_logger().info if reason == "completed" else self.get_logger().warning
+        log(f"stepped {n} samples ({self._step_wall:.1f} s in the engine): {reason}")
+
+    def _publish_diagnostics(self) -> None:
+        n = self.checker.count
+        if self.done:
+            level = DiagnosticStatus.OK if self.reason == "completed" else DiagnosticStatus.ERROR
+            message = self.reason
+        else:
+            level = DiagnosticStatus.OK
+            message = f"stepping: {n} of {self.n_steps + 1} samples" if n else "waiting for the ground motion"
+        status = diagnostic_status(f"vrbi: {self.NODE_NAME}", level, message, self.run_id, {
+            "samples_stepped": n, "samples_total": self.n_steps + 1, "simulated_time_s": self._last_time,
+            "engine_wall_time_s": self._step_wall, "dt_s": self.dt})
+        self._diag_pub.publish(DiagnosticArray(header=_header(self._last_time), status=[status]))
+
+    def abort(self, reason: str) -> None:
+        """End the streams now (EndOfStream with ``reason``)."""
+        if not self.done:
+            self._finish(reason)
+
+    def flush(self, timeout_s: float) -> bool:
+        """Wait until every subscriber has acknowledged everything sent (at most ``timeout_s``)."""
+        from rclpy.duration import Duration
+
+        return all(p.wait_for_all_acked(Duration(seconds=timeout_s))
+                   for p in (self._forces_pub, self._bridge_pub, self._eos_pub, self._diag_pub))
+
+
+def _header(time_s: float):
+    from std_msgs.msg import Header
+
+    return Header(stamp=time_to_stamp(time_s), frame_id="")
+
+
+def main(args=None) -> int:
+    return run_node(VrbiSolver, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
