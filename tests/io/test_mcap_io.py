@@ -1,0 +1,418 @@
+"""MCAP bags (vrbi_ros.io.mcap_io): round trip, summary and loss, truncation, crash safety.
+
+Messages are hand-built vrbi_msgs samples (tests/ros/vrbi_msg_samples.py) serialized with
+rclpy; everything read back is compared byte for byte with the bytes that were written.
+Each message is serialized exactly once: rclpy (Fast CDR) leaves the CDR alignment padding
+uninitialised, so two serializations of one message may differ in their padding bytes.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import select
+import signal
+import struct
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ros"))
+
+from mcap.reader import make_reader  # noqa: E402
+from mcap.records import Chunk  # noqa: E402
+from mcap.stream_reader import breakup_chunk  # noqa: E402
+from mcap.writer import Writer  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+
+from vrbi_ros.io import mcap_io  # noqa: E402
+from vrbi_ros.io.mcap_io import (BagReader, BagWriter, NotMcapError, SchemaNotFoundError,  # noqa: E402
+                                 TruncatedBagError, UnknownSchemaError, message_definition, summarize)
+
+ROOT = Path(__file__).resolve().parents[2]
+MSG_DIR = ROOT / "msg_defs" / "msg"
+VRBI_TYPES = sorted(p.stem for p in MSG_DIR.glob("*.msg"))
+
+
+def rclpy_bits():
+    """(serialize_message, deserialize_message, samples module), skipping without ROS."""
+    pytest.importorskip("rclpy")
+    pytest.importorskip("vrbi_msgs.msg")
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    import vrbi_msg_samples
+    return serialize_message, deserialize_message, vrbi_msg_samples
+
+
+def sample_stream(samples_mod):
+    """[(topic, message)]: every type once, interleaved with a GroundMotion stream seq 0..29."""
+    out = []
+    for seq in range(30):
+        out.append(("/vrbi/ground_motion", samples_mod.ground_motion(seq)))
+        if seq < len(VRBI_TYPES):
+            name = VRBI_TYPES[seq]
+            out.append((f"/vrbi/sample/{name}", samples_mod.samples()[name]))
+    return out
+
+
+def decoded_equal(rclpy_msg, decoded, where="msg"):
+    """Field-by-field: an mcap_ros2 decoded message equals the rclpy message."""
+    for name in type(rclpy_msg).get_fields_and_field_types():
+        a, b = getattr(rclpy_msg, name), getattr(decoded, name)
+        if hasattr(type(a), "get_fields_and_field_types"):
+            decoded_equal(a, b, f"{where}.{name}")
+        elif isinstance(a, (list, tuple)) or hasattr(a, "tolist"):
+            assert list(a) == list(b), f"{where}.{name}: {list(a)[:4]} != {list(b)[:4]}"
+        else:
+            assert a == b, f"{where}.{name}: {a!r} != {b!r}"
+
+
+# --- schema text --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", VRBI_TYPES)
+def test_definition_is_msg_file_plus_nested(name):
+    """Schema text = the .msg file verbatim, then each nested type once after a MSG: line."""
+    text = message_definition(f"vrbi_msgs/msg/{name}")
+    own = (MSG_DIR / f"{name}.msg").read_text().rstrip("\n")
+    assert text.startswith(own)
+    nested = [line[5:] for line in text.splitlines() if line.startswith("MSG: ")]
+    assert len(nested) == len(set(nested))
+    if "stamp" in own:
+        assert "builtin_interfaces/Time" in nested
+    assert ("geometry_msgs/Vector3" in nested) == ("geometry_msgs/Vector3" in own)
+    assert all(f"MSG: {n}\n" in text and ("=" * 80 + f"\nMSG: {n}") in text for n in nested)
+
+
+def test_definition_not_found_names_type():
+    with pytest.raises(SchemaNotFoundError, match="nope_msgs/Missing"):
+        message_definition("nope_msgs/msg/Missing")
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("name", VRBI_TYPES)
+def test_fixed_offset_readers_match_rclpy(name):
+    """stamp (ns) and seq read straight from the CDR bytes equal the message's own fields."""
+    serialize, _, S = rclpy_bits()
+    msg = S.samples()[name]
+    data = serialize(msg)
+    text = message_definition(f"vrbi_msgs/msg/{name}")
+    stamp = mcap_io.stamp_reader(text, f"vrbi_msgs/msg/{name}")
+    if hasattr(msg, "stamp"):
+        assert stamp(data) == msg.stamp.sec * 10**9 + msg.stamp.nanosec
+    else:
+        assert stamp is None
+    seq = mcap_io.field_reader(text, f"vrbi_msgs/msg/{name}", "seq")
+    assert (seq(data) if seq else None) == getattr(msg, "seq", None)
+    time_s = mcap_io.field_reader(text, f"vrbi_msgs/msg/{name}", "time_s")
+    if hasattr(msg, "time_s") and time_s is not None:
+        assert time_s(data) == msg.time_s
+
+
+# --- round trip ----------------------------------------------------------------------------------
+
+@pytest.mark.ros
+def test_round_trip_every_type(tmp_path):
+    """Every vrbi type: same bytes in the same order; deserializes with rclpy and decodes with
+    mcap_ros2 to the original; log time as given, publish time = the stamp."""
+    serialize, deserialize, S = rclpy_bits()
+    stream = sample_stream(S)
+    written = [(topic, serialize(msg)) for topic, msg in stream]
+    path = tmp_path / "round.mcap"
+    with BagWriter(path, chunk_size=2048) as bag:
+        for topic, msg in stream:
+            bag.add_topic(topic, f"vrbi_msgs/msg/{type(msg).__name__}")
+        for k, (topic, data) in enumerate(written):
+            bag.write(topic, data, log_time_ns=1_000_000_000 + k)
+    reader = BagReader(path)
+    assert reader.complete and reader.chunk_count > 3
+    back = list(reader.messages())
+    assert [(m.topic, m.data) for m in back] == written
+    assert [m.log_time_ns for m in back] == [1_000_000_000 + k for k in range(len(stream))]
+    for (topic, msg), m in zip(stream, back):
+        S.assert_msg_equal(msg, deserialize(m.data, type(msg)))
+        decoded_equal(msg, reader.decode(m))
+        assert m.type_name == f"vrbi_msgs/msg/{type(msg).__name__}"
+        expected_publish = (msg.stamp.sec * 10**9 + msg.stamp.nanosec) if hasattr(msg, "stamp") else m.log_time_ns
+        assert m.publish_time_ns == expected_publish
+    # the plain mcap library (with mcap_ros2) reads the same file, in the same order
+    with open(path, "rb") as f:
+        plain = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(log_time_order=False))
+    assert [(c.topic, m.data) for _, c, m, _ in plain] == written
+    assert {s.encoding for s, _, _, _ in plain} == {"ros2msg"} and {c.message_encoding for _, c, _, _ in plain} == {"cdr"}
+
+
+@pytest.mark.ros
+def test_diagnostics_round_trip(tmp_path):
+    """diagnostic_msgs/DiagnosticArray (nested Header, DiagnosticStatus, KeyValue) round-trips;
+    publish time = header.stamp."""
+    serialize, _, _ = rclpy_bits()
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    msg = DiagnosticArray(status=[DiagnosticStatus(level=DiagnosticStatus.WARN, name="vrbi", message="m",
+                                                   hardware_id="h", values=[KeyValue(key="k", value="v")])])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 250
+    path = tmp_path / "diag.mcap"
+    data = serialize(msg)
+    with BagWriter(path) as bag:
+        bag.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+        bag.write("/diagnostics", data)
+    reader = BagReader(path)
+    (m,) = reader.messages()
+    assert m.data == data and m.publish_time_ns == 3 * 10**9 + 250
+    decoded = reader.decode(m)
+    assert decoded.status[0].values[0].value == "v" and decoded.status[0].level == 1
+
+
+# --- summary ---------------------------------------------------------------------------------------
+
+@pytest.mark.ros
+def test_summarize_counts_duration_and_loss(tmp_path):
+    """GroundMotion seq 0..99 without 40..44 -> lost 5, gap (40, 44); ContactForces seq 0..89 with an
+    EndOfStream saying 100 were sent -> lost 10; RunInfo has no seq -> lost None.  Log times
+    1 ms apart -> duration = (messages - 1) ms."""
+    serialize, _, S = rclpy_bits()
+    from vrbi_msgs.msg import EndOfStream
+    path = tmp_path / "loss.mcap"
+    k = 0
+    with BagWriter(path) as bag:
+        for topic, type_name in (("/vrbi/ground_motion", "GroundMotion"), ("/vrbi/contact_forces", "ContactForces"),
+                                 ("/vrbi/run_info", "RunInfo"), ("/vrbi/end_of_stream", "EndOfStream")):
+            bag.add_topic(topic, f"vrbi_msgs/msg/{type_name}")
+
+        def put(topic, msg):
+            nonlocal k
+            bag.write(topic, serialize(msg), log_time_ns=5 * 10**9 + k * 1_000_000)
+            k += 1
+
+        put("/vrbi/run_info", S.run_info())
+        for seq in range(100):
+            if not 40 <= seq <= 44:
+                put("/vrbi/ground_motion", S.ground_motion(seq))
+            if seq < 90:
+                cf = S.contact_forces()
+                cf.seq = seq
+                put("/vrbi/contact_forces", cf)
+        put("/vrbi/end_of_stream", EndOfStream(stamp=S.stamp_of(2.0), time_s=2.0, last_seq=99, total_count=100,
+                                               topic="/vrbi/contact_forces", reason="completed"))
+    s = summarize(path)
+    assert s.complete and s.messages == k == 1 + 95 + 90 + 1
+    gm, cf, ri = (s.topics[t] for t in ("/vrbi/ground_motion", "/vrbi/contact_forces", "/vrbi/run_info"))
+    assert (gm.count, gm.first_seq, gm.last_seq, gm.expected, gm.lost, gm.gaps) == (95, 0, 99, 100, 5, [(40, 44)])
+    assert (cf.count, cf.last_seq, cf.expected, cf.lost, cf.gaps) == (90, 89, 100, 10, [(90, 99)])
+    assert ri.count == 1 and ri.lost is None and ri.type == "vrbi_msgs/msg/RunInfo"
+    assert s.messages_lost == 15
+    assert s.duration_s == pytest.approx((k - 1) * 1e-3, abs=1e-12)
+    assert s.sim_time_start_s == pytest.approx(S.ground_motion(0).time_s)
+    assert s.to_dict()["topics"]["/vrbi/ground_motion"]["lost"] == 5
+
+
+@pytest.mark.ros
+def test_summarize_duplicates_and_reordering(tmp_path):
+    """seq 0,1,2,2,4,3 -> 1 duplicate, 1 step backwards, nothing lost (0..4 all present)."""
+    serialize, _, S = rclpy_bits()
+    path = tmp_path / "dup.mcap"
+    with BagWriter(path) as bag:
+        bag.add_topic("/vrbi/ground_motion", "vrbi_msgs/msg/GroundMotion")
+        for seq in (0, 1, 2, 2, 4, 3):
+            bag.write("/vrbi/ground_motion", serialize(S.ground_motion(seq)))
+    t = summarize(path).topics["/vrbi/ground_motion"]
+    assert (t.count, t.duplicates, t.out_of_order, t.lost) == (6, 1, 1, 0)
+
+
+# --- truncation, wrong files, unknown schemas --------------------------------------------------------
+
+def _chunk_ends(path: Path) -> list[tuple[int, int]]:
+    """(end offset, messages inside) of every chunk record, read independently of mcap_io."""
+    data = path.read_bytes()
+    pos, out = 8, []
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        end = pos + 9 + length
+        if opcode == 0x06:
+            from mcap.data_stream import ReadDataStream
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(data[pos + 9:end])))
+            out.append((end, sum(type(r).__name__ == "Message" for r in breakup_chunk(chunk))))
+        if opcode == 0x02:
+            break
+        pos = end
+    return out
+
+
+@pytest.mark.ros
+def test_truncated_bag_at_many_offsets(tmp_path):
+    """A bag cut at byte c: strict open -> TruncatedBagError naming the file; allow_truncated -> exactly
+    the messages of the chunks that end at or before c, in order, byte for byte."""
+    serialize, _, S = rclpy_bits()
+    full = tmp_path / "full.mcap"
+    payloads = [serialize(S.ground_motion(seq)) for seq in range(300)]
+    with BagWriter(full, chunk_size=1500) as bag:
+        bag.add_topic("/vrbi/ground_motion", "vrbi_msgs/msg/GroundMotion")
+        for data in payloads:
+            bag.write("/vrbi/ground_motion", data)
+    ends = _chunk_ends(full)
+    assert len(ends) > 10 and sum(n for _, n in ends) == 300
+    size = full.stat().st_size
+    data_end = ends[-1][0]
+    cuts = [0, 3, 8, 20, ends[0][0] - 1, ends[0][0], ends[3][0], ends[3][0] + 1, (ends[5][0] + ends[6][0]) // 2,
+            data_end, data_end + 5, size - 40, size - 1]
+    for cut in cuts:
+        part = tmp_path / f"cut_{cut}.mcap"
+        part.write_bytes(full.read_bytes()[:cut])
+        with pytest.raises(TruncatedBagError, match=str(part)) as excinfo:
+            BagReader(part)
+        assert "allow_truncated" in str(excinfo.value)
+        expected = sum(n for end, n in ends if end <= cut)
+        assert excinfo.value.complete_chunks == sum(1 for end, _ in ends if end <= cut), cut
+        reader = BagReader(part, allow_truncated=True)
+        got = [m.data for m in reader.messages()]
+        assert got == payloads[:expected], f"cut at {cut}: {len(got)} messages, expected {expected}"
+        assert not reader.complete
+        assert summarize(part).topics.get("/vrbi/ground_motion", None) is None or \
+            summarize(part).topics["/vrbi/ground_motion"].count == expected
+    assert BagReader(full).complete
+
+
+def test_not_mcap_file_is_named(tmp_path):
+    """A text file and a PNG -> NotMcapError naming the file (strict or not)."""
+    for name, content in (("notes.mcap", b"hello, this is text\n"), ("image.mcap", b"\x89PNG\r\n\x1a\n" + b"\0" * 64)):
+        path = tmp_path / name
+        path.write_bytes(content)
+        for allow in (False, True):
+            with pytest.raises(NotMcapError, match=name):
+                BagReader(path, allow_truncated=allow)
+
+
+def _bag_with_raw_schema(path: Path, encoding: str, name: str, text: str) -> None:
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2")
+        sid = w.register_schema(name, encoding, text.encode())
+        cid = w.register_channel("/odd", "cdr", sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=b"\x00\x01\x00\x00\x01\x00\x00\x00")
+        nid = w.register_channel("/no_schema", "cdr", 0)
+        w.add_message(nid, log_time=2, publish_time=2, data=b"\x00\x01\x00\x00")
+        w.finish()
+
+
+@pytest.mark.parametrize("encoding,text,problem", [
+    ("jsonschema", "{}", "encoding 'jsonschema'"),
+    ("ros2msg", "foo_msgs/Missing inner\nint32 x\n", "foo_msgs/Missing"),
+    ("ros2msg", "int32 x y z !!\n", "cannot be parsed"),
+])
+def test_unknown_schema_is_a_clear_error(tmp_path, encoding, text, problem):
+    """A schema that cannot be decoded -> UnknownSchemaError naming the topic and the problem, before
+    any message is decoded; raw reading still works."""
+    path = tmp_path / "odd.mcap"
+    _bag_with_raw_schema(path, encoding, "foo_msgs/msg/Odd", text)
+    reader = BagReader(path)
+    assert [m.topic for m in reader.messages()] == ["/odd", "/no_schema"]
+    with pytest.raises(UnknownSchemaError, match=f"'/odd'.*{problem}"):
+        next(reader.decoded_messages(["/odd"]))
+    with pytest.raises(UnknownSchemaError, match="'/no_schema': no schema"):
+        reader.check_decodable(["/no_schema"])
+
+
+def test_writer_refuses_unregistered_topic_and_bad_options(tmp_path):
+    with BagWriter(tmp_path / "w.mcap") as bag:
+        with pytest.raises(KeyError, match="/nowhere"):
+            bag.write("/nowhere", b"\x00\x01\x00\x00")
+        bag.add_topic("/t", "vrbi_msgs/GroundMotion")
+        with pytest.raises(ValueError, match="already recorded"):
+            bag.add_topic("/t", "vrbi_msgs/msg/RunInfo")
+    with pytest.raises(ValueError, match="chunk_size"):
+        BagWriter(tmp_path / "x.mcap", chunk_size=0)
+    with pytest.raises(FileExistsError):
+        BagWriter(tmp_path / "w.mcap", overwrite=False)
+
+
+def test_chunk_age_flush_reaches_disk(tmp_path):
+    """One small message with max_chunk_age_s = 0.05: not on disk at once, on disk after 0.05 s
+    (flush_if_due), readable with allow_truncated while the writer is still open."""
+    path = tmp_path / "age.mcap"
+    bag = BagWriter(path, max_chunk_age_s=0.05)
+    bag.add_topic("/vrbi/end_of_stream", "vrbi_msgs/msg/EndOfStream")
+    bag.write("/vrbi/end_of_stream", b"\x00\x01\x00\x00" + b"\x00" * 40)
+    assert bag.durable_count == 0
+    time.sleep(0.06)
+    assert bag.flush_if_due() and bag.durable_count == 1
+    assert [m.topic for m in BagReader(path, allow_truncated=True).messages()] == ["/vrbi/end_of_stream"]
+    bag.close()
+    assert BagReader(path).complete
+
+
+# --- kill -9 -----------------------------------------------------------------------------------------
+
+CHILD = textwrap.dedent("""
+    import sys, time
+    sys.path.insert(0, {samples_dir!r})
+    from rclpy.serialization import serialize_message
+    import vrbi_msg_samples as S
+    from vrbi_ros.io.mcap_io import BagWriter
+    bag = BagWriter({path!r}, chunk_size=4096)
+    bag.add_topic("/vrbi/ground_motion", "vrbi_msgs/msg/GroundMotion")
+    durable = 0
+    seq = 0
+    while True:
+        bag.write("/vrbi/ground_motion", serialize_message(S.ground_motion(seq)))
+        seq += 1
+        if bag.durable_count != durable:
+            durable = bag.durable_count
+            print("DURABLE", durable, flush=True)
+        if seq % 20 == 0:
+            time.sleep(0.002)
+""")
+
+
+@pytest.mark.ros
+def test_kill_9_mid_stream_leaves_a_readable_bag(tmp_path):
+    """SIGKILL a process writing with BagWriter: every message it reported durable (its chunk handed
+    to the kernel) is in the file, as the consecutive prefix seq 0..n-1, byte for byte; the
+    strict reader says it is truncated; the plain mcap StreamReader also reads the prefix."""
+    serialize, _, S = rclpy_bits()
+    path = tmp_path / "killed.mcap"
+    code = CHILD.format(samples_dir=str(ROOT / "tests" / "ros"), path=str(path))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    durable = 0
+    deadline = time.monotonic() + 30
+    try:
+        while durable < 200 and time.monotonic() < deadline:
+            ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+            if ready:
+                line = proc.stdout.readline()
+                if not line:
+                    break
+                durable = int(line.split()[1])
+        assert durable >= 200, f"child reported only {durable} durable messages: {proc.stderr.read()[-2000:]}"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+    assert proc.returncode == -signal.SIGKILL
+    with pytest.raises(TruncatedBagError):
+        BagReader(path)
+    reader = BagReader(path, allow_truncated=True)
+    back = list(reader.messages())
+    got = [m.data for m in back]
+    assert len(got) >= durable
+    _, deserialize, _ = rclpy_bits()
+    from vrbi_msgs.msg import GroundMotion
+    for seq, data in enumerate(got):          # bytes differ only in padding: compare the fields
+        S.assert_msg_equal(S.ground_motion(seq), deserialize(data, GroundMotion), f"seq {seq}")
+    summary = summarize(path)
+    assert not summary.complete and summary.topics["/vrbi/ground_motion"].lost == 0
+    # the mcap library's own sequential reader gets the same prefix before it hits the cut
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    plain = []
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Message):
+                    plain.append(record.data)
+        except EndOfFile:
+            pass
+    assert plain == got
