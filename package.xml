@@ -20,6 +20,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-rich</exec_depend>
+  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <exec_depend>python3-rerun-sdk-pip</exec_depend>
+  <exec_depend>python3-dask-pip</exec_depend>
+  <exec_depend>python3-distributed-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-catkin-pkg</test_depend>
