@@ -29,6 +29,8 @@ IMPORT_TO_ROSDEP = {
     "mcap": "python3-mcap-pip",
     "mcap_ros2": "python3-mcap-ros2-support-pip",
     "rich": "python3-rich",
+    "distributed": "python3-distributed-pip",
+    "dask": "python3-dask-pip",
     "rerun": "python3-rerun-sdk-pip",
     "catkin_pkg": "python3-catkin-pkg",
     "rclpy": "rclpy",

@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "modes": "modes",
     "bridge": "bridge",
     "simulate": "simulate",
+    "map": "map",
     "launch": "launch",
 }
 

@@ -1,0 +1,172 @@
+"""Benchmark: the safety map of issue 5 (`vrbi map`), and the per-run costs behind it.
+
+    .venv/bin/python benchmarks/bench_map.py                      # the full map, ~40 min on 2 cores
+    .venv/bin/python benchmarks/bench_map.py --per-run            # per-run costs only, ~5 min
+    .venv/bin/python benchmarks/bench_map.py --speeds 100:300:100 # a subset of the map
+
+Two parts:
+
+1. ``--per-run`` (also run before the map unless ``--no-per-run``): one superposition run
+   (three state columns, 15 cars, TCU068 lateral + vertical, the map's mesh) at 20, 100,
+   200 and 300 km/h, timed in this process (single-thread BLAS), and one single-column run
+   (one PGA level, what brute force would do per cell) at 200 km/h.  From these: the
+   engine cost per step, the post-processing cost (filter and max YQ at 81 PGA levels of both
+   directions) and what brute force (one run per cell) would cost for the full map.
+2. The map: ``vrbi map --records elcentro,northridge,tcu068,tap012 --speeds 20:300:5 --pga
+   0:80:1 --workers 2 --out DIR --json`` from an empty cache, wall time measured around it.
+
+Prints a table, then one JSON line (date, machine, every figure).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import datetime  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORDS = "elcentro,northridge,tcu068,tap012"
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def per_run(speeds, pgas) -> dict:
+    from vrbi_ros.engine.studies.maps import map_grid, max_yq_rows, plan_map
+    from vrbi_ros.engine.studies.scenario import load_scenario
+    from vrbi_ros.engine.studies.simulate import Simulation
+    from vrbi_ros.engine.studies.superposition import filter_columns
+
+    base = load_scenario("moving_train")
+    plan = plan_map(base, map_grid(["tcu068"], speeds, pgas))
+    track_a = plan.track_a
+    cache: dict = {}
+    out = {"track_a_m": list(track_a), "superposition": []}
+    t0 = time.perf_counter()
+    Simulation(base.with_overrides(record="tcu068", direction="bidirectional", speed_kmh=200.0),
+               columns="superposition", track_a=track_a, cache=cache)
+    out["setup_s"] = time.perf_counter() - t0          # system + structure inverse, once per worker
+    for v in (300.0, 200.0, 100.0, 20.0):
+        sc = base.with_overrides(record="tcu068", direction="bidirectional", speed_kmh=v)
+        t0 = time.perf_counter()
+        sim = Simulation(sc, columns="superposition", track_a=track_a, cache=cache)
+        t1 = time.perf_counter()
+        _, V, H = sim.run_superposition()
+        t2 = time.perf_counter()
+        Vf, Hf = filter_columns(V, H, sim.dt, sc.yq_filter_hz)
+        for bid in (False, True):
+            max_yq_rows(Vf, Hf, pgas, bid)
+        t3 = time.perf_counter()
+        out["superposition"].append({"speed_kmh": v, "steps": sim.n_steps, "build_s": t1 - t0, "run_s": t2 - t1,
+                                     "ms_per_step": 1e3 * (t2 - t1) / sim.n_steps, "post_s": t3 - t2,
+                                     "post_ms_per_step": 1e3 * (t3 - t2) / sim.n_steps})
+        print(f"  superposition {v:5.0f} km/h: {sim.n_steps:6d} steps, run {t2 - t1:7.2f} s "
+              f"({1e3 * (t2 - t1) / sim.n_steps:.2f} ms/step), post {t3 - t2:5.2f} s", flush=True)
+    sc = base.with_overrides(record="tcu068", direction="bidirectional", speed_kmh=200.0, pga_lateral_gal=80.0)
+    sim = Simulation(sc, track_a=track_a, cache=cache)
+    t0 = time.perf_counter()
+    sim.run()
+    t1 = time.perf_counter()
+    out["single"] = {"speed_kmh": 200.0, "steps": sim.n_steps, "run_s": t1 - t0,
+                     "ms_per_step": 1e3 * (t1 - t0) / sim.n_steps}
+    print(f"  single column   200 km/h: {sim.n_steps:6d} steps, run {t1 - t0:7.2f} s "
+          f"({1e3 * (t1 - t0) / sim.n_steps:.2f} ms/step)", flush=True)
+    # steps of every run of the map (n(v) = a / v + b is exact up to rounding for a moving train)
+    steps = {float(r.speed_kmh): r.estimated_steps for r in plan.runs}
+    out["map_steps_per_record"] = int(sum(steps.values()))
+    return out
+
+
+def run_map(args, out_dir: Path) -> dict:
+    cmd = [sys.executable, "-m", "vrbi_ros.cli.main", "map", "--records", args.records, "--speeds", args.speeds,
+           "--pga", args.pga, "--workers", str(args.workers), "--out", str(out_dir), "--json"]
+    print("  " + " ".join(cmd[2:]), flush=True)
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"vrbi map failed with status {proc.returncode}")
+    summary = json.loads(proc.stdout)
+    summary["measured_wall_time_s"] = wall
+    summary["command"] = "vrbi " + " ".join(cmd[3:])
+    return summary
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--records", default=RECORDS)
+    ap.add_argument("--speeds", default="20:300:5")
+    ap.add_argument("--pga", default="0:80:1")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", help="map output directory (default: a temporary one, removed; an existing cache "
+                                  "there is cleared first)")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--per-run", action="store_true", help="per-run costs only, no map")
+    g.add_argument("--no-per-run", action="store_true", help="the map only")
+    args = ap.parse_args()
+    from vrbi_ros.cli.common import parse_range
+
+    speeds = parse_range(args.speeds, "--speeds", allow_zero=False)
+    pgas = parse_range(args.pga, "--pga")
+    n_rec = len([r for r in args.records.split(",") if r.strip()])
+    import numpy
+    import scipy
+    report = {"date": datetime.date.today().isoformat(), "nproc": os.cpu_count(), "cpu": cpu_model(),
+              "python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__,
+              "loadavg_start": os.getloadavg(), "records": args.records, "speeds": args.speeds, "pga": args.pga, "workers": args.workers}
+    if not args.no_per_run:
+        print("per-run costs (15 cars, TCU068 lateral + vertical, this process):", flush=True)
+        report["per_run"] = pr = per_run(speeds, pgas)
+        cells = n_rec * 2 * speeds.size * pgas.size
+        steps_per_cell = pr["map_steps_per_record"] / speeds.size
+        brute = cells * steps_per_cell * pr["single"]["ms_per_step"] / 1e3
+        report["brute_force"] = {"cells": cells, "cpu_s": brute, "wall_s_on_workers": brute / args.workers}
+        print(f"  brute force: {cells} cells x {steps_per_cell:.0f} steps (mean) x "
+              f"{pr['single']['ms_per_step']:.2f} ms = {brute / 3600:.1f} CPU hours "
+              f"({brute / args.workers / 3600:.1f} h on {args.workers} workers)", flush=True)
+    if not args.per_run:
+        tmp = None
+        out_dir = Path(args.out) if args.out else Path(tmp := tempfile.mkdtemp(prefix="vrbi_bench_map_"))
+        shutil.rmtree(out_dir / "cache", ignore_errors=True)
+        try:
+            print("the map:", flush=True)
+            s = run_map(args, out_dir)
+        finally:
+            if tmp:
+                shutil.rmtree(tmp, ignore_errors=True)
+        report["map"] = {k: s[k] for k in ("command", "measured_wall_time_s", "wall_time_s", "runs", "steps",
+                                           "run_wall_time_s", "workers", "maps", "skipped")}
+        print(f"  {s['runs']} runs, {s['steps']} steps, wall {s['measured_wall_time_s']:.0f} s "
+              f"(sum of run times {s['run_wall_time_s']:.0f} s on {s['workers']} workers)")
+        print(f"  {'record':<12} {'direction':<14} {'max YQ':>8}  allowable speed [km/h] at PGA [gal]")
+        for m in s["maps"]:
+            print(f"  {m['record']:<12} {m['direction']:<14} {m['max_yq']:>8.4f}  " +
+                  ", ".join(f"{p}: {'-' if v is None else f'{v:g}'}" for p, v in m["allowable_speed_kmh"].items()))
+    report["loadavg_end"] = os.getloadavg()     # the machine may be shared: other work slows the map
+    print(json.dumps(report, default=lambda x: x.item() if isinstance(x, np.generic) else str(x)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,256 @@
+"""Safety maps (vrbi_ros.engine.studies.maps, map_cache): superposition against brute force,
+the allowable-speed rule, the envelope over arrival offsets, grid validation and the cache.
+
+Small problems: one car, automatic run length (the car crosses the 30 m span), 2 speeds."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from vrbi_ros.engine import safety
+from vrbi_ros.engine.studies.map_cache import MapCache, fingerprint, run_key
+from vrbi_ros.engine.studies.maps import (
+    MapGrid, MapPlan, MapRun, allowable_speed, assemble_maps, envelope, map_grid, max_yq_rows, plan_map,
+    run_map_task,
+)
+from vrbi_ros.engine.studies.scenario import load_scenario
+from vrbi_ros.engine.studies.simulate import Simulation
+from vrbi_ros.engine.studies.superposition import max_yq_against_pga
+
+SPEEDS = (150.0, 300.0)          # [km/h]
+PGAS = (0.0, 25.0, 80.0, 600.0)  # [gal]; at 600 gal YQ is far from linear in the PGA (up to ~1.4)
+# (beyond ~800 gal a wheel nearly unloads: YQ = |H|/V with V -> 0 is ill-conditioned and the two ways
+# of summing the same forces differ by more than 1e-9 relative)
+
+
+@pytest.fixture(scope="module")
+def base():
+    return load_scenario("moving_train").with_overrides(cars=1)
+
+
+@pytest.fixture(scope="module")
+def plan(base):
+    grid = map_grid(["tcu068", "elcentro"], SPEEDS, PGAS)
+    prints = fingerprint(base, grid.records)
+    return plan_map(base, grid, key=lambda r: run_key(r, prints))
+
+
+@pytest.fixture(scope="module")
+def results(plan):
+    cache: dict = {}
+    return {r.key: run_map_task(r, cache=cache) for r in plan.runs}
+
+
+# ------------------------------------------------------------------------- superposition
+
+def test_plan_lists_one_run_per_record_speed_offset(plan):
+    """4 runs (2 records x 2 speeds x 1 offset), sorted; tcu068 (with a vertical component) is run
+    bidirectionally and gives both directions, elcentro (horizontal only) the lateral one, and its
+    bidirectional map is skipped with a note naming the record."""
+    assert [(r.record, r.speed_kmh) for r in plan.runs] == sorted(
+        (rec, v) for rec in ("tcu068", "elcentro") for v in SPEEDS)
+    by = {r.record: r for r in plan.runs}
+    assert by["tcu068"].scenario.direction == "bidirectional"
+    assert by["tcu068"].directions == ("lateral", "bidirectional")
+    assert by["elcentro"].scenario.direction == "lateral" and by["elcentro"].directions == ("lateral",)
+    assert plan.maps == [("tcu068", "lateral"), ("tcu068", "bidirectional"), ("elcentro", "lateral")]
+    assert [(s["record"], s["direction"]) for s in plan.skipped] == [("elcentro", "bidirectional")]
+    assert "elcentro" in plan.skipped[0]["reason"] and "vertical" in plan.skipped[0]["reason"]
+    assert len({r.key for r in plan.runs}) == len(plan.runs)
+    assert all(r.track_a == plan.track_a for r in plan.runs)
+
+
+def test_track_a_holds_the_train_at_every_speed(plan, base):
+    """The one mesh of the map is at least as long as each speed's own minimum mesh."""
+    for v in SPEEDS:
+        sim = Simulation(base.with_overrides(speed_kmh=v, record="tcu068"), columns="superposition")
+        x = sim.system.x["A"]
+        assert plan.track_a[0] >= -x[0] - 1e-9 and plan.track_a[1] >= x[-1] - 30.0 - 1e-9
+
+
+def test_estimated_steps_match_the_runs(plan, results):
+    """n(v) = a / v + b through the lowest and highest speed: exact at those speeds."""
+    for r in plan.runs:
+        assert r.estimated_steps == results[r.key]["steps"]
+
+
+@pytest.mark.parametrize("record,direction", [("tcu068", "lateral"), ("tcu068", "bidirectional"),
+                                              ("elcentro", "lateral")])
+def test_superposition_equals_brute_force(plan, results, record, direction):
+    """Exact answer: the model is linear (MODEL.md §6), so the max YQ from one superposition run
+    (gravity + p x lateral [+ p x vertical]) equals that of a single run scaled to p, at every
+    (speed, PGA) sampled, to 1e-9 relative (same mesh, same filter)."""
+    cache: dict = {}
+    runs = {(r.record, r.speed_kmh): r for r in plan.runs}
+    for v in SPEEDS:
+        run = runs[(record, v)]
+        rows = results[run.key]["max_yq"][direction]
+        for j, p in enumerate(PGAS):
+            if p == 0.0 and v == SPEEDS[1]:
+                continue                       # gravity alone: covered at the other speed
+            sc = run.scenario.with_overrides(pga_lateral_gal=p, direction=direction)
+            brute = Simulation(sc, track_a=plan.track_a, cache=cache).run().summary["max_yq"]
+            assert rows[j] == pytest.approx(brute, rel=1e-9, abs=1e-15), (record, direction, v, p)
+
+
+def test_lateral_rows_do_not_depend_on_the_vertical_column(plan, results):
+    """The bidirectional map of tcu068 differs from its lateral one (the vertical motion
+    changes the wheel loads) while both come from the same run."""
+    run = next(r for r in plan.runs if r.record == "tcu068")
+    lat, bid = (np.array(results[run.key]["max_yq"][d]) for d in ("lateral", "bidirectional"))
+    assert lat[0] == bid[0]                    # PGA 0: gravity only
+    assert np.all(lat[1:] != bid[1:])
+
+
+def test_max_yq_rows_equals_max_yq_against_pga():
+    """The fast evaluator gives the numbers of superposition.max_yq_against_pga (rounding only),
+    including levels where a wheel unloads (V <= 0: YQ 2.0) and where YQ exceeds 2."""
+    rng = np.random.default_rng(5)
+    n, cars = 300, 2
+    V = np.zeros((n, 3, cars, 4, 2))
+    H = np.zeros_like(V)
+    V[:, 0] = 7e4
+    V[:, 1] = rng.normal(0, 1.5e3, (n, cars, 4, 2))
+    V[:, 2] = rng.normal(0, 4e2, (n, cars, 4, 2))
+    H[:, 0] = rng.normal(0, 1e2, (n, cars, 4, 2))
+    H[:, 1] = rng.normal(0, 2.5e3, (n, cars, 4, 2))
+    H[:, 2] = rng.normal(0, 1e2, (n, cars, 4, 2))
+    pgas = np.linspace(0, 80, 33)
+    for bid in (False, True):
+        ref = max_yq_against_pga(V, H, pgas, bid)
+        got = max_yq_rows(V, H, pgas, bid)
+        assert ref.min() < 1.5 and ref.max() >= 2.0
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0)
+    # a level where some wheel has V <= 0 is exactly 2.0 unless another wheelset exceeds it
+    Vj = V.copy()
+    Vj[:, 1] = 0.0
+    Vj[:, 2] = 0.0
+    Vj[10, 1, 0, 0, 0] = -7e4 / 40.0           # wheel unloads exactly at 40 gal and beyond
+    Hj = np.zeros_like(H)
+    got = max_yq_rows(Vj, Hj, [0.0, 39.0, 40.0, 80.0], False)
+    np.testing.assert_array_equal(got, [0.0, 0.0, 2.0, 2.0])
+
+
+# ------------------------------------------------------------------------- assembling a map
+
+def test_allowable_speed_rule():
+    """Exact answers on a synthetic grid: the highest speed such that every speed up to it keeps
+    YQ <= 1.5 (1.5 itself is safe); none (NaN) where the lowest speed exceeds 1.5; a safe speed
+    above an unsafe one does not count."""
+    speeds = np.array([100.0, 200.0, 300.0])
+    yq = np.array([[0.1, 1.0, 1.6, 1.5, 0.2, np.nan],
+                   [0.2, 1.6, 1.0, 1.5, 2.5, 0.1],
+                   [0.3, 1.0, 1.0, 2.1, 0.1, 0.1]])
+    got = allowable_speed(speeds, yq)
+    np.testing.assert_array_equal(got, [300.0, 100.0, np.nan, 200.0, 100.0, np.nan])
+
+
+def test_envelope_over_offsets():
+    """Worst case over offsets, with the index of the governing one (the first on ties)."""
+    cube = np.array([[[1.0, 2.0], [0.5, 0.7]],
+                     [[1.5, 2.0], [0.1, 0.9]],
+                     [[0.2, 1.0], [0.6, 0.3]]])
+    env, which = envelope(cube)
+    np.testing.assert_array_equal(env, [[1.5, 2.0], [0.6, 0.9]])
+    np.testing.assert_array_equal(which, [[1, 0], [2, 1]])
+
+
+def test_assemble_maps_envelope_and_governing_offset(base):
+    """Two offsets, synthetic results: each cell is the larger of the two, the governing offset is
+    reported per cell, and the allowable speed follows from the envelope."""
+    grid = MapGrid(("r1",), (100.0, 200.0), (0.0, 10.0), ("lateral",), (-1.0, 2.0))
+    runs, results = [], {}
+    rows = {(100.0, -1.0): [0.1, 1.2], (100.0, 2.0): [0.1, 1.4],
+            (200.0, -1.0): [0.1, 1.7], (200.0, 2.0): [0.2, 1.1]}
+    for (v, o), row in rows.items():
+        sc = dataclasses.replace(base, record="r1", speed_kmh=v, arrival_offset_s=o)
+        run = MapRun(sc, (1.0, 1.0), grid.pga_gal, ("lateral",), 1, key=f"k{v}{o}")
+        runs.append(run)
+        results[run.key] = {"max_yq": {"lateral": row}}
+    plan = MapPlan(grid, base, (1.0, 1.0), runs, {"r1": False}, [("r1", "lateral")])
+    (m,) = assemble_maps(plan, results)
+    np.testing.assert_array_equal(m.max_yq, [[0.1, 1.4], [0.2, 1.7]])
+    np.testing.assert_array_equal(m.governing_offset_s, [[-1.0, 2.0], [2.0, -1.0]])
+    np.testing.assert_array_equal(m.allowable_speed_kmh, [200.0, 100.0])
+    np.testing.assert_array_equal(m.level, [[safety.SAFE, safety.SAFE], [safety.SAFE, safety.POSSIBLE_DERAILMENT]])
+
+
+# ------------------------------------------------------------------------- validation
+
+@pytest.mark.parametrize("kwargs,field", [
+    ({"records": []}, "records"),
+    ({"records": ["nosuch_record"]}, "records"),
+    ({"speeds_kmh": []}, "speeds_kmh"),
+    ({"speeds_kmh": [300.0, 100.0]}, "speeds_kmh"),
+    ({"speeds_kmh": [0.0, 100.0]}, "speeds_kmh"),
+    ({"speeds_kmh": [-20.0, 100.0]}, "speeds_kmh"),
+    ({"pga_gal": [-5.0, 0.0]}, "pga_gal"),
+    ({"pga_gal": [10.0, 10.0]}, "pga_gal"),
+    ({"directions": ["sideways"]}, "directions"),
+    ({"directions": []}, "directions"),
+    ({"arrival_offsets_s": [0.0, 0.0]}, "arrival_offsets_s"),
+    ({"arrival_offsets_s": [float("nan")]}, "arrival_offsets_s"),
+])
+def test_bad_grid_names_the_argument(kwargs, field):
+    args = {"records": ["tcu068"], "speeds_kmh": [100.0], "pga_gal": [0.0, 80.0],
+            "directions": ["lateral"], "arrival_offsets_s": [0.0], **kwargs}
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        map_grid(**args)
+    with pytest.raises(ValueError, match="^--option:"):
+        map_grid(**args, names={field: "--option"})
+
+
+def test_bidirectional_only_on_a_record_without_vertical_is_an_error(base):
+    grid = map_grid(["tcu068", "northridge"], [200.0], [0.0, 80.0], ["bidirectional"])
+    with pytest.raises(ValueError, match="northridge"):
+        plan_map(base, grid)
+
+
+def test_offset_outside_the_record_names_the_argument(base):
+    grid = map_grid(["elcentro"], [200.0], [0.0], ["lateral"], [-500.0])
+    with pytest.raises(ValueError, match="^arrival_offsets_s:.*elcentro"):
+        plan_map(base, grid)
+
+
+def test_resting_scenario_is_refused():
+    with pytest.raises(ValueError, match="moving train"):
+        plan_map(load_scenario("resting_car"), map_grid(["tcu068"], [100.0], [0.0]))
+
+
+# ------------------------------------------------------------------------- cache
+
+def test_cache_key_follows_the_configuration(plan, base):
+    """A changed scenario field, PGA grid or mesh changes the key; the same inputs give the same key."""
+    run = plan.runs[0]
+    prints = fingerprint(base, ["tcu068", "elcentro"])
+    assert run_key(run, prints) == run.key
+    variants = [dataclasses.replace(run, scenario=run.scenario.with_overrides(yq_filter_hz=10.0)),
+                dataclasses.replace(run, scenario=run.scenario.with_overrides(cars=2)),
+                dataclasses.replace(run, pga_gal=run.pga_gal[:-1]),
+                dataclasses.replace(run, track_a=(run.track_a[0] + 1.0, run.track_a[1]))]
+    keys = {run_key(v, prints) for v in variants}
+    assert len(keys) == len(variants) and run.key not in keys
+    other = {**prints, "track_bridge": "0" * 64}
+    assert run_key(run, other) != run.key
+
+
+def test_cache_round_trip(tmp_path, plan, results):
+    """Stored results read back equal (floats exactly); another key, or a corrupt file, misses;
+    no temporary file is left."""
+    cache = MapCache(tmp_path / "cache")
+    run = plan.runs[0]
+    assert cache.load(run) is None
+    path = cache.store(run, results[run.key])
+    assert cache.load(run)["max_yq"] == results[run.key]["max_yq"]
+    assert sorted(p.name for p in path.parent.iterdir()) == [path.name]
+    assert run.record in path.name and "kmh" in path.name
+    assert cache.load(dataclasses.replace(run, key="f" * 64)) is None
+    path.write_text("{not json")
+    assert cache.load(run) is None
+    data = dict(results[run.key], key="0" * 64)
+    path.write_text(json.dumps(data))
+    assert cache.load(run) is None

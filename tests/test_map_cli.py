@@ -1,0 +1,185 @@
+"""``vrbi map``: bad grids fail at once naming the argument; results are identical with 1 and 2
+Dask workers; an interrupted map (SIGTERM / SIGINT after some runs are cached, or a cache filled
+in part beforehand) resumes and ends with the same files.
+
+A small map: one car, 2 records (tcu068 with a vertical component, elcentro without), 4 speeds,
+5 PGA levels: 8 runs of about a second each."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from vrbi_ros.cli.main import main
+
+SMALL = ["--records", "tcu068,elcentro", "--speeds", "210,240,270,300", "--pga", "0:80:20", "--cars", "1"]
+RESULT_FILES = ["allowable_speed.csv", "max_yq_tcu068_lateral.csv", "max_yq_tcu068_bidirectional.csv",
+                "max_yq_elcentro_lateral.csv"]
+
+
+def vrbi_map(out: Path, *extra: str, check: bool = True) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "vrbi_ros.cli.main", "map", *SMALL, "--out", str(out), "--json", *extra]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def read_results(out: Path) -> dict[str, bytes]:
+    return {name: (out / name).read_bytes() for name in RESULT_FILES}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The small map on one worker, with its figures."""
+    out = tmp_path_factory.mktemp("map_ref")
+    proc = vrbi_map(out, "--workers", "1")
+    return out, json.loads(proc.stdout)
+
+
+# ------------------------------------------------------------------------- bad input
+
+@pytest.mark.parametrize("args,needle", [
+    (["--speeds", "300:100:10"], "--speeds"),            # reversed
+    (["--speeds", ""], "--speeds"),                      # empty
+    (["--speeds", "0,100"], "--speeds"),                 # zero speed
+    (["--speeds=-20,100"], "--speeds"),               # negative speed
+    (["--speeds", "100,50"], "--speeds"),                # a reversed list
+    (["--pga=-5:10:5"], "--pga"),                     # negative PGA
+    (["--pga", ""], "--pga"),
+    (["--pga", "40:0:10"], "--pga"),
+    (["--records", "nosuch"], "--records"),              # unknown record
+    (["--records", ""], "--records"),
+    (["--directions", "sideways"], "--directions"),      # unknown direction
+    (["--directions", ""], "--directions"),
+    (["--arrival-offsets", "1,x"], "--arrival-offsets"),
+    (["--arrival-offsets", "0,0"], "--arrival-offsets"),
+    (["--records", "elcentro", "--directions", "bidirectional"], "elcentro"),   # no vertical component
+    (["--workers", "0"], "--workers"),
+    (["--cars", "0"], "--cars"),
+    (["--scenario", "resting_car"], "--scenario"),
+])
+def test_bad_grid_is_one_line_naming_the_argument(tmp_path, capsys, args, needle):
+    """Exit status 2, one line on stderr naming the argument, nothing written, within seconds."""
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    status = main(["map", "--out", str(out), *args])
+    assert time.perf_counter() - t0 < 20
+    err = capsys.readouterr().err.strip()
+    assert status == 2
+    assert err.count("\n") == 0 and err.startswith("vrbi map: error:") and needle in err, err
+    assert not out.exists()
+
+
+def test_help_lists_the_options(capsys):
+    with pytest.raises(SystemExit):
+        main(["map", "--help"])
+    text = capsys.readouterr().out
+    for opt in ("--records", "--speeds", "--pga", "--directions", "--arrival-offsets", "--workers",
+                "--scheduler", "--out", "--json"):
+        assert opt in text
+
+
+# ------------------------------------------------------------------------- the map
+
+def test_reference_map_contents(reference):
+    """allowable_speed.csv has a row per (record, direction, PGA); the grid CSVs a row per (speed, PGA);
+    the bidirectional map of elcentro (no vertical) is skipped with a note; the summary tells."""
+    out, s = reference
+    assert s["runs"] == 8 and s["runs_computed"] == 8 and s["runs_cached"] == 0 and s["workers"] == 1
+    assert [(k["record"], k["direction"]) for k in s["skipped"]] == [("elcentro", "bidirectional")]
+    rows = list(csv.DictReader((out / "allowable_speed.csv").open()))
+    assert list(rows[0]) == ["record", "direction", "pga_gal", "max_allowable_speed_kmh"]
+    assert len(rows) == 3 * 5
+    assert {(r["record"], r["direction"]) for r in rows} == {
+        ("tcu068", "lateral"), ("tcu068", "bidirectional"), ("elcentro", "lateral")}
+    grid = list(csv.DictReader((out / "max_yq_tcu068_bidirectional.csv").open()))
+    assert len(grid) == 4 * 5
+    assert list(grid[0]) == ["speed_kmh", "pga_gal", "max_yq", "level", "governing_arrival_offset_s"]
+    assert all(r["level"] in ("safe", "possible_derailment", "derailment") for r in grid)
+    for m in s["maps"]:
+        assert Path(out / f"safety_map_{m['record']}_{m['direction']}.png").stat().st_size > 10_000
+    assert len(list((out / "cache").glob("*.json"))) == 8
+
+
+def test_identical_results_with_two_workers(reference, tmp_path):
+    out, _ = reference
+    proc = vrbi_map(tmp_path, "--workers", "2", "--no-figures")
+    assert json.loads(proc.stdout)["workers"] == 2
+    assert read_results(tmp_path) == read_results(out)
+
+
+def test_second_run_uses_the_cache(reference, tmp_path):
+    """A map whose cache is filled in part (3 of 8 runs copied) computes only the 5 others and
+    ends with the same files."""
+    out, _ = reference
+    (tmp_path / "cache").mkdir()
+    for p in sorted((out / "cache").glob("*.json"))[:3]:
+        shutil.copy(p, tmp_path / "cache" / p.name)
+    s = json.loads(vrbi_map(tmp_path, "--workers", "2", "--no-figures").stdout)
+    assert (s["runs_cached"], s["runs_computed"]) == (3, 5)
+    assert read_results(tmp_path) == read_results(out)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_interrupted_map_resumes(reference, tmp_path, sig):
+    """Stop the command (SIGTERM or SIGINT) once two runs are cached: it exits with status 130 and
+    leaves only whole cache files; run again, it computes only what is missing and ends with the
+    same files as an uninterrupted map."""
+    out, _ = reference
+    cmd = [sys.executable, "-m", "vrbi_ros.cli.main", "map", *SMALL, "--out", str(tmp_path), "--workers", "1",
+           "--no-figures", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cache = tmp_path / "cache"
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and proc.poll() is None and len(list(cache.glob("*.json"))) < 2:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the map finished before it could be interrupted"
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    done = len(list(cache.glob("*.json")))
+    assert 2 <= done < 8
+    assert not [p for p in cache.iterdir() if not p.name.endswith(".json")]      # no half-written file
+    assert not (tmp_path / "allowable_speed.csv").exists()
+    s = json.loads(vrbi_map(tmp_path, "--workers", "2", "--no-figures").stdout)
+    assert (s["runs_cached"], s["runs_computed"]) == (done, 8 - done)
+    assert read_results(tmp_path) == read_results(out)
+
+
+def test_arrival_offsets_envelope(reference, tmp_path):
+    """Two offsets: every cell is the worst of the two single-offset maps and names the offset
+    that governs it (offset 0 is the reference map, whose cache is reused)."""
+    out, _ = reference
+    shutil.copytree(out / "cache", tmp_path / "cache")
+    s = json.loads(vrbi_map(tmp_path, "--workers", "2", "--no-figures", "--arrival-offsets", "0,2.5").stdout)
+    assert (s["runs"], s["runs_cached"], s["runs_computed"]) == (16, 8, 8)
+    ref = {(r["speed_kmh"], r["pga_gal"]): float(r["max_yq"])
+           for r in csv.DictReader((out / "max_yq_tcu068_lateral.csv").open())}
+    offsets = set()
+    for r in csv.DictReader((tmp_path / "max_yq_tcu068_lateral.csv").open()):
+        y, o = float(r["max_yq"]), float(r["governing_arrival_offset_s"])
+        assert y >= ref[(r["speed_kmh"], r["pga_gal"])]
+        assert (y == ref[(r["speed_kmh"], r["pga_gal"])]) == (o == 0.0) or r["pga_gal"] == "0"
+        offsets.add(o)
+    assert offsets <= {0.0, 2.5} and 2.5 in offsets
+
+
+def test_scheduler_address(reference, tmp_path):
+    """--scheduler sends the runs to an existing cluster (here a local one started by the test)."""
+    from distributed import LocalCluster
+
+    out, _ = reference
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        s = json.loads(vrbi_map(tmp_path, "--scheduler", cluster.scheduler_address, "--no-figures").stdout)
+    assert s["scheduler"] == cluster.scheduler_address and s["workers"] == 1 and s["runs_computed"] == 8
+    assert read_results(tmp_path) == read_results(out)

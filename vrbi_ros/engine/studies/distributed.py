@@ -1,0 +1,88 @@
+"""The Dask layer of the safety maps: the runs of a map as tasks on a Dask cluster.
+
+By default a local cluster of ``workers`` processes with one thread each (the engine is
+single-threaded numpy; Dask's workers set OMP/MKL/OpenBLAS threads to 1); with
+``scheduler`` the tasks go to an existing cluster (``Client(address)``; its workers need
+vrbi_ros installed).  One task per run, longest runs first (Dask priority = estimated
+steps); results are collected as they complete and handed to ``on_result`` in the
+caller's thread (which caches them at once), so the order of completion never matters:
+every run is computed on its own by the same code, and the caller sorts before writing.
+
+Each worker process (thread, on a multi-threaded worker) keeps one Simulation cache, so the
+track-bridge system and its structure inverse (about 2-5 s and 150 MB for a 15-car map)
+are built once per worker and reused by every speed.  Workers report their steps through
+Dask events (``log_event``) so that a progress bar can move within long runs.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import uuid
+
+from .maps import MapRun, run_map_task
+
+_local = threading.local()
+PROGRESS_EVERY = 200        # [steps] between progress events of a running task
+
+
+def run_on_dask(runs: list[MapRun], on_result, *, workers: int | None = None, scheduler: str | None = None,
+                on_progress=None) -> dict:
+    """Run ``runs`` on Dask; ``on_result(run, result)`` for each as it completes.
+
+    ``on_progress(run_key, steps_done)`` is called (from the client's event thread) as
+    workers advance.  Returns ``{"workers": n, "scheduler": address}``.  On an exception
+    (a task's error, KeyboardInterrupt) the remaining tasks are cancelled and the
+    cluster is closed before it propagates.
+    """
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        client = Client(scheduler, timeout="30s")
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)  # HTTP routes on a free port
+        client = Client(cluster)
+    futures = []
+    try:
+        topic = f"vrbi-map-progress-{uuid.uuid4().hex}"
+        if on_progress is not None:
+            client.subscribe_topic(topic, lambda event: on_progress(*event[1]))
+        info = {"workers": len(client.scheduler_info()["workers"]), "scheduler": client.scheduler.address}
+        by_future = {}
+        for run in sorted(runs, key=lambda r: (-r.estimated_steps, r.sort_key())):
+            fut = client.submit(_task, run, topic if on_progress is not None else None,
+                                key=f"vrbi-map-run-{run.key}", priority=run.estimated_steps, pure=False)
+            futures.append(fut)
+            by_future[fut.key] = run
+        for fut in as_completed(futures):
+            on_result(by_future[fut.key], fut.result())
+        return info
+    finally:
+        if futures:
+            client.cancel(futures)
+        if on_progress is not None:
+            try:
+                client.unsubscribe_topic(topic)
+            except Exception:         # the client may already be closing
+                pass
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _task(run: MapRun, topic: str | None) -> dict:
+    """Runs on a worker: :func:`run_map_task` with this worker thread's cache."""
+    cache = getattr(_local, "cache", None)
+    if cache is None:
+        cache = _local.cache = {}
+    progress = None
+    if topic is not None:
+        from distributed import get_worker
+        worker = get_worker()
+
+        def progress(i, n):
+            if i % PROGRESS_EVERY == 0 or i == n:
+                worker.log_event(topic, [run.key, int(i)])
+    return run_map_task(run, cache=cache, progress=progress)

@@ -1,0 +1,363 @@
+"""Safety maps: the train's maximum YQ over speed x lateral PGA (MODEL.md §8, study 3).
+
+A map is built from one engine run per (record, speed, arrival offset).  The model is
+linear (MODEL.md §6), so a run with three state columns (gravity, lateral motion at 1 gal,
+vertical motion scaled by the same factor) gives the contact forces at every PGA level p
+of both directions:
+
+    lateral        F(p) = F_gravity + p F_lateral
+    bidirectional  F(p) = F_gravity + p (F_lateral + F_vertical)
+
+and a cell's value is the train index (max YQ over every wheelset and time) of F(p) after
+the 20 Hz safety filter (linear too, so it is applied to the columns).  Records without a
+vertical component give the lateral direction only.
+
+This module is pure (no Dask, no files): the grid and its validation, the plan of runs
+(:func:`plan_map`), the task a worker runs (:func:`run_map_task`), the envelope over the
+arrival offsets with the governing offset of every cell and the maximum allowable speed
+(:func:`assemble_maps`, :func:`allowable_speed`).  Caching is in :mod:`.map_cache`, the
+Dask layer in :mod:`.distributed`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import safety
+from ..config import ConfigError
+from ..records import load_record, registry
+from .scenario import ScenarioConfig
+from .superposition import filter_columns
+
+DIRECTIONS = ("lateral", "bidirectional")
+#: names of the grid's fields in error messages (the CLI passes its option names instead)
+FIELD_NAMES = {"records": "records", "speeds_kmh": "speeds_kmh", "pga_gal": "pga_gal",
+               "directions": "directions", "arrival_offsets_s": "arrival_offsets_s"}
+
+
+@dataclass(frozen=True)
+class MapGrid:
+    """What to map: records x speeds [km/h] x lateral PGA [gal] x directions, each run at
+    every arrival offset [s] (the map is the envelope over the offsets)."""
+
+    records: tuple[str, ...]
+    speeds_kmh: tuple[float, ...]
+    pga_gal: tuple[float, ...]
+    directions: tuple[str, ...] = DIRECTIONS
+    arrival_offsets_s: tuple[float, ...] = (0.0,)
+
+
+def map_grid(records, speeds_kmh, pga_gal, directions=DIRECTIONS, arrival_offsets_s=(0.0,), *,
+             names: dict | None = None) -> MapGrid:
+    """A validated :class:`MapGrid`.
+
+    Speeds must be > 0 and PGA levels >= 0, each strictly increasing; records known
+    (bundled name or an existing file); directions among ``lateral``, ``bidirectional``;
+    offsets finite and distinct (they are sorted).  Raises ValueError naming the argument
+    (``names`` maps field names to the labels used in messages, e.g. ``--speeds``).
+    """
+    n = {**FIELD_NAMES, **(names or {})}
+    records = tuple(str(r).strip() for r in records)
+    if not records or any(not r for r in records):
+        raise ValueError(f"{n['records']}: give at least one record (and no empty names), got {list(records)}")
+    if len(set(records)) != len(records):
+        raise ValueError(f"{n['records']}: a record is listed twice in {list(records)}")
+    known = registry()
+    for r in records:
+        if r not in known and not _is_file(r):
+            raise ValueError(f"{n['records']}: unknown record {r!r} (bundled: {', '.join(sorted(known))}; "
+                             "or give a file)")
+    speeds = _increasing(speeds_kmh, n["speeds_kmh"], "km/h")
+    if speeds[0] <= 0:
+        raise ValueError(f"{n['speeds_kmh']}: speeds must be > 0 km/h, got {speeds[0]:g}")
+    pgas = _increasing(pga_gal, n["pga_gal"], "gal")
+    if pgas[0] < 0:
+        raise ValueError(f"{n['pga_gal']}: PGA levels must be >= 0 gal, got {pgas[0]:g}")
+    directions = tuple(str(d).strip() for d in directions)
+    if not directions:
+        raise ValueError(f"{n['directions']}: give at least one of {', '.join(DIRECTIONS)}")
+    for d in directions:
+        if d not in DIRECTIONS:
+            raise ValueError(f"{n['directions']}: unknown direction {d!r} (choose from {', '.join(DIRECTIONS)})")
+    directions = tuple(d for d in DIRECTIONS if d in directions)
+    offsets = [float(o) for o in arrival_offsets_s]
+    if not offsets or not all(math.isfinite(o) for o in offsets):
+        raise ValueError(f"{n['arrival_offsets_s']}: give one or more finite offsets [s], got {offsets}")
+    if len(set(offsets)) != len(offsets):
+        raise ValueError(f"{n['arrival_offsets_s']}: an offset is listed twice in {offsets}")
+    return MapGrid(records, speeds, pgas, directions, tuple(sorted(offsets)))
+
+
+def _is_file(name: str) -> bool:
+    from pathlib import Path
+    return Path(name).is_file()
+
+
+def _increasing(values, label: str, unit: str) -> tuple[float, ...]:
+    v = np.asarray(values, dtype=float).ravel()
+    if v.size == 0:
+        raise ValueError(f"{label}: empty")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{label}: values must be finite [{unit}], got {v.tolist()}")
+    if np.any(np.diff(v) <= 0):
+        raise ValueError(f"{label}: values must be strictly increasing [{unit}], got {v.tolist()}")
+    return tuple(float(x) for x in v)
+
+
+# ---------------------------------------------------------------------------------- the plan
+
+@dataclass(frozen=True)
+class MapRun:
+    """One engine run of a map: one (record, speed, arrival offset), every PGA level.
+
+    ``scenario`` carries the record, speed and offset, and ``direction="bidirectional"``
+    when the record has a vertical component (both directions are then derived from the
+    same columns); ``directions`` are the directions this run gives.
+    """
+
+    scenario: ScenarioConfig
+    track_a: tuple[float, float]          # [m] track A before / after the bridge (one mesh per map)
+    pga_gal: tuple[float, ...]            # [gal]
+    directions: tuple[str, ...]
+    estimated_steps: int                  # for progress and scheduling (longest first)
+    key: str = ""                         # cache key (:func:`.map_cache.run_key`)
+
+    @property
+    def record(self) -> str:
+        return self.scenario.record
+
+    @property
+    def speed_kmh(self) -> float:
+        return self.scenario.speed_kmh
+
+    @property
+    def arrival_offset_s(self) -> float:
+        return self.scenario.arrival_offset_s
+
+    def sort_key(self) -> tuple:
+        return (self.record, self.speed_kmh, self.arrival_offset_s)
+
+
+@dataclass
+class MapPlan:
+    """The runs of a map and what it will contain."""
+
+    grid: MapGrid
+    base: ScenarioConfig
+    track_a: tuple[float, float]
+    runs: list[MapRun]                                # sorted by (record, speed, offset)
+    has_vertical: dict[str, bool]
+    maps: list[tuple[str, str]]                       # (record, direction) pairs mapped
+    skipped: list[dict] = field(default_factory=list)  # {"record", "direction", "reason"}
+
+
+def plan_map(base: ScenarioConfig, grid: MapGrid, *, key=None, names: dict | None = None) -> MapPlan:
+    """Check everything and list the runs, before any long work.
+
+    Builds a few :class:`Simulation` objects (no steps): at the lowest and the highest
+    speed for the track-A extents that hold the train over the whole sweep (one mesh, so
+    that each worker assembles and factorises the structure once), and once per (record,
+    offset) to check that the record and the offset fit (errors name the argument).
+    ``key(run)`` gives each run its cache key (default: record, speed and offset).
+    """
+    from .simulate import Simulation
+
+    n = {**FIELD_NAMES, **(names or {})}
+    if base.kind != "moving":
+        raise ConfigError(f"scenario {base.name!r} is of resting cars; a safety map needs a moving train")
+    has_vertical = {}
+    for r in grid.records:
+        try:
+            has_vertical[r] = "vertical" in load_record(r).components
+        except (ValueError, OSError) as exc:
+            raise ValueError(f"{n['records']}: record {r!r}: {exc}") from None
+    maps, skipped = [], []
+    for r in grid.records:
+        for d in grid.directions:
+            if d == "bidirectional" and not has_vertical[r]:
+                skipped.append({"record": r, "direction": d,
+                                "reason": f"record {r!r} has no vertical component: lateral + vertical cannot be mapped"})
+            else:
+                maps.append((r, d))
+    if grid.directions == ("bidirectional",) and skipped:
+        bad = ", ".join(s["record"] for s in skipped)
+        raise ValueError(f"{n['records']}: no vertical component in {bad}: a bidirectional map needs one "
+                         f"(map it lateral only, with {n['directions']} lateral)")
+
+    def scenario(record, speed, offset):
+        try:
+            return base.with_overrides(record=record, speed_kmh=speed, arrival_offset_s=offset,
+                                       direction="bidirectional" if has_vertical[record] else "lateral")
+        except ConfigError as exc:
+            field_ = ("speeds_kmh" if "speed_kmh" in str(exc) else
+                      "arrival_offsets_s" if "arrival_offset" in str(exc) else None)
+            raise (ValueError(f"{n[field_]}: {exc}") if field_ else exc) from None
+
+    r0, o0 = grid.records[0], grid.arrival_offsets_s[0]
+    v_lo, v_hi = grid.speeds_kmh[0], grid.speeds_kmh[-1]
+    cache_lo: dict = {}
+    ends = {}
+    for v, cache in ((v_lo, cache_lo), (v_hi, {})):
+        sim = _checked_sim(Simulation, scenario(r0, v, o0), n, cache=cache)
+        x = sim.system.x["A"]
+        ends[v] = (float(-x[0]), float(x[-1] - sim.tb_cfg.bridge.span), sim.n_steps)
+    track_a = (max(e[0] for e in ends.values()), max(e[1] for e in ends.values()))
+    for r in grid.records:                      # record x offset: shares the mesh of cache_lo
+        for o in grid.arrival_offsets_s:
+            if (r, o) != (r0, o0):
+                _checked_sim(Simulation, scenario(r, v_lo, o), n, cache=cache_lo)
+    steps = _steps_model(v_lo, ends[v_lo][2], v_hi, ends[v_hi][2])
+    directions = {r: ("lateral", "bidirectional") if has_vertical[r] else ("lateral",) for r in grid.records}
+    runs = []
+    for r in grid.records:
+        for v in grid.speeds_kmh:
+            for o in grid.arrival_offsets_s:
+                run = MapRun(scenario(r, v, o), track_a, grid.pga_gal, directions[r], steps(v))
+                runs.append(dataclasses.replace(run, key=key(run) if key else f"{r}|{v!r}|{o!r}"))
+    runs.sort(key=MapRun.sort_key)
+    return MapPlan(grid, base, track_a, runs, has_vertical, maps, skipped)
+
+
+def _checked_sim(Simulation, sc, n, **kw):
+    try:
+        return Simulation(sc, columns="superposition", **kw)
+    except ConfigError as exc:
+        msg = str(exc)
+        if "outside the processed motion" in msg:
+            raise ValueError(f"{n['arrival_offsets_s']}: offset {sc.arrival_offset_s:g} s with record "
+                             f"{sc.record!r}: {msg}") from None
+        if "beyond the modelled track" in msg:
+            raise ValueError(f"{n['speeds_kmh']}: {msg}") from None
+        raise
+
+
+def _steps_model(v1, n1, v2, n2):
+    """Steps of a run against speed, n(v) = a / v + b through two measured runs (a moving
+    train's run length is (span + train + lead-in distance) / v + constant)."""
+    if v1 == v2 or n1 == n2:
+        return lambda v: int(max(n1, n2))
+    a = (n1 - n2) / (1.0 / v1 - 1.0 / v2)
+    b = n1 - a / v1
+    return lambda v: max(1, int(round(a / v + b)))
+
+
+# ---------------------------------------------------------------------------------- one run
+
+def run_map_task(run: MapRun, *, cache: dict | None = None, progress=None) -> dict:
+    """The worker's task: one superposition run and the train's max YQ at every PGA level
+    of every direction the run gives.
+
+    Returns a JSON-ready dict: ``record``, ``speed_kmh``, ``arrival_offset_s``, ``pga_gal``,
+    ``max_yq`` (direction -> list over PGA), ``steps``, ``wall_time_s``, ``key``.
+    ``cache`` is the Simulation cache of this worker (system and structure inverse).
+    """
+    from .simulate import Simulation
+
+    t0 = _time.perf_counter()
+    sim = Simulation(run.scenario, columns="superposition", track_a=run.track_a, cache=cache)
+    _, V, H = sim.run_superposition(progress=progress)
+    V, H = filter_columns(V, H, sim.dt, run.scenario.yq_filter_hz)
+    rows = {d: max_yq_rows(V, H, run.pga_gal, d == "bidirectional").tolist() for d in run.directions}
+    return {"key": run.key, "record": run.record, "speed_kmh": run.speed_kmh,
+            "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), "max_yq": rows,
+            "steps": int(sim.n_steps), "wall_time_s": _time.perf_counter() - t0}
+
+
+def max_yq_rows(V: np.ndarray, H: np.ndarray, pga_gal, bidirectional: bool) -> np.ndarray:
+    """Train index at each lateral PGA [gal] from filtered force columns (n, 3, cars, 4, 2).
+
+    The same numbers as :func:`.superposition.max_yq_against_pga` (to rounding: the columns
+    are summed in another order), about ten times faster: the columns are combined in place,
+    and :func:`~vrbi_ros.engine.safety.wheelset_yq` (with its V <= 0 rule: YQ 2.0) is called
+    only at the levels where some wheel unloads; elsewhere YQ = |H_L|/V_L + |H_R|/V_R.
+    """
+    V0 = np.ascontiguousarray(V[:, 0]).reshape(-1, 2)
+    H0 = np.ascontiguousarray(H[:, 0]).reshape(-1, 2)
+    Vd = (V[:, 1] + V[:, 2]) if bidirectional else V[:, 1]       # MODEL.md §6: F(p) = F_g + p F_d
+    Hd = (H[:, 1] + H[:, 2]) if bidirectional else H[:, 1]
+    Vd = np.ascontiguousarray(Vd).reshape(-1, 2)
+    Hd = np.ascontiguousarray(Hd).reshape(-1, 2)
+    pgas = np.atleast_1d(np.asarray(pga_gal, dtype=float))
+    out = np.empty(pgas.size)
+    Vp, Hp = np.empty_like(V0), np.empty_like(H0)
+    for i, p in enumerate(pgas):
+        np.multiply(Vd, p, out=Vp)
+        Vp += V0
+        np.multiply(Hd, p, out=Hp)
+        Hp += H0
+        if np.any(Vp <= 0.0):
+            out[i] = float(safety.wheelset_yq(Vp, Hp).yq.max())
+            continue
+        np.abs(Hp, out=Hp)
+        Hp /= Vp
+        out[i] = float((Hp[:, 0] + Hp[:, 1]).max())              # Yang & Wu (2002) §6.2
+    return out
+
+
+# ---------------------------------------------------------------------------------- the maps
+
+@dataclass(frozen=True)
+class SafetyMap:
+    """One record and direction: max YQ over speed x PGA, enveloped over arrival offsets."""
+
+    record: str
+    direction: str
+    speeds_kmh: np.ndarray            # (S,) [km/h]
+    pga_gal: np.ndarray               # (P,) [gal]
+    max_yq: np.ndarray                # (S, P) [-]
+    governing_offset_s: np.ndarray    # (S, P) arrival offset giving the maximum [s]
+    allowable_speed_kmh: np.ndarray   # (P,) max allowable speed [km/h], NaN where none
+
+    @property
+    def level(self) -> np.ndarray:
+        """(S, P) 0 safe, 1 possible derailment, 2 derailment (MODEL.md §7)."""
+        return np.where(self.max_yq > safety.YQ_DERAILMENT_LIMIT, safety.DERAILMENT,
+                        np.where(self.max_yq > safety.YQ_SAFE_LIMIT, safety.POSSIBLE_DERAILMENT, safety.SAFE))
+
+
+def assemble_maps(plan: MapPlan, results: dict[str, dict]) -> list[SafetyMap]:
+    """The maps of ``plan`` from the run results (keyed by run key), in the plan's order."""
+    g = plan.grid
+    S, P, O = len(g.speeds_kmh), len(g.pga_gal), len(g.arrival_offsets_s)
+    index = {(run.record, run.speed_kmh, run.arrival_offset_s): run.key for run in plan.runs}
+    out = []
+    for record, direction in plan.maps:
+        cube = np.empty((O, S, P))
+        for k, o in enumerate(g.arrival_offsets_s):
+            for i, v in enumerate(g.speeds_kmh):
+                res = results[index[(record, v, o)]]
+                cube[k, i] = res["max_yq"][direction]
+        env, which = envelope(cube)
+        offsets = np.asarray(g.arrival_offsets_s)[which]
+        speeds = np.asarray(g.speeds_kmh)
+        out.append(SafetyMap(record, direction, speeds, np.asarray(g.pga_gal), env, offsets,
+                             allowable_speed(speeds, env)))
+    return out
+
+
+def envelope(cube: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Worst case over the first axis (arrival offsets): (max, index of the first maximum)."""
+    cube = np.asarray(cube, dtype=float)
+    which = np.argmax(cube, axis=0)
+    return np.take_along_axis(cube, which[None], axis=0)[0], which
+
+
+def allowable_speed(speeds_kmh, max_yq, limit: float = safety.YQ_SAFE_LIMIT) -> np.ndarray:
+    """Maximum allowable speed at each PGA: the highest mapped speed such that every mapped
+    speed up to it keeps YQ <= ``limit``; NaN where the lowest speed already exceeds it.
+
+    Parameters
+    ----------
+    speeds_kmh : (S,) increasing [km/h]
+    max_yq : (S, P) [-]
+    """
+    speeds = np.asarray(speeds_kmh, dtype=float)
+    yq = np.asarray(max_yq, dtype=float)
+    unsafe = ~(yq <= limit)                                   # NaN counts as unsafe
+    first = np.where(unsafe.any(axis=0), unsafe.argmax(axis=0), speeds.size)   # first unsafe speed
+    return np.where(first > 0, speeds[np.maximum(first - 1, 0)], np.nan)

@@ -1,0 +1,89 @@
+"""Figures of a safety map (cf. Yang & Wu 2002, Figures 12-17), matplotlib Agg.
+
+For one record and direction, two panels over train speed [km/h] x lateral PGA [gal]:
+(a) the train's maximum YQ, filled, with the 1.5 and 2.0 contour lines; (b) the three
+regions (safe / possible derailment / derailment) with the safety boundary (maximum
+allowable speed against PGA) and the Taiwan code levels 8 gal (Level 3) and 25 gal
+(Level 4).  Written atomically (see :func:`vrbi_ros.io.figures._save`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .figures import _pyplot, _save
+
+REGION_COLOURS = ("#4caf50", "#ffc107", "#d32f2f")     # safe, possible derailment, derailment
+REGION_NAMES = ("safe (YQ ≤ 1.5)", "possible derailment (1.5 < YQ ≤ 2.0)", "derailment (YQ > 2.0)")
+CODE_LEVELS = ((8.0, "Level 3 (8 gal)"), (25.0, "Level 4 (25 gal)"))   # Taiwan seismic code zones [gal]
+YQ_LIMITS = (1.5, 2.0)
+
+
+def safety_map(m, title: str, path: Path) -> str:
+    """Write the two-panel figure of :class:`~vrbi_ros.engine.studies.maps.SafetyMap` ``m``."""
+    plt = _pyplot()
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+
+    v, p, yq = np.asarray(m.speeds_kmh), np.asarray(m.pga_gal), np.asarray(m.max_yq)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
+    ve, pe = _edges(v), _edges(p)
+    # (a) max YQ: cells coloured by value; the scale runs to 2.5 once the map reaches 1.5 (so 1.5 and
+    # 2.0 read the same in every such map), else to the map's maximum, with thin labelled contours
+    peak = float(np.nanmax(yq)) if yq.size else 0.0
+    top = max(2.5, peak) if peak > YQ_LIMITS[0] else max(peak * 1.05, 1e-6)
+    mesh = a1.pcolormesh(ve, pe, yq.T, cmap="viridis", vmin=0.0, vmax=top, shading="flat")
+    fig.colorbar(mesh, ax=a1, label="maximum YQ [-]")
+    if v.size > 1 and p.size > 1:
+        if peak > 0:
+            cs = a1.contour(v, p, yq.T, levels=6, colors="white", linewidths=0.6, alpha=0.8)
+            a1.clabel(cs, fmt="%.2g", fontsize=7)
+        reached = [lv for lv in YQ_LIMITS if lv < peak]
+        if reached:
+            cs = a1.contour(v, p, yq.T, levels=reached, colors=["orange", "red"][:len(reached)], linewidths=2)
+            a1.clabel(cs, fmt="YQ %.1f", fontsize=8)
+    note = "" if peak > YQ_LIMITS[0] else "; YQ stays below 1.5 everywhere"
+    a1.set_title(f"(a) maximum YQ (largest {peak:.3g}{note})", fontsize=10)
+    # (b) regions and the safety boundary
+    cmap = ListedColormap(REGION_COLOURS)
+    a2.pcolormesh(ve, pe, m.level.T, cmap=cmap, norm=BoundaryNorm([-0.5, 0.5, 1.5, 2.5], 3), shading="flat")
+    allow = np.asarray(m.allowable_speed_kmh)
+    ok = np.isfinite(allow)
+    handles = [Patch(color=c, label=n) for c, n in zip(REGION_COLOURS, REGION_NAMES)]
+    if ok.any():
+        # the boundary: at each PGA the right edge of the last safe speed cell
+        xs = np.repeat(np.where(ok, allow, np.nan), 2)
+        ys = np.column_stack([pe[:-1], pe[1:]]).ravel()
+        (line,) = a2.plot(xs, ys, color="black", lw=2, label="maximum allowable speed")
+        handles.append(line)
+    for ax in (a1, a2):
+        for g, label in CODE_LEVELS:
+            if p[0] <= g <= p[-1]:
+                ax.axhline(g, color="white" if ax is a1 else "black", ls="--", lw=1)
+                ax.text(_limits(v)[0], g, f" {label}", va="bottom", ha="left", fontsize=8,
+                        color="white" if ax is a1 else "black")
+        ax.set_xlabel("train speed [km/h]")
+        ax.set_xlim(*_limits(v))
+        ax.set_ylim(*_limits(p))
+    a1.set_ylabel("lateral PGA [gal]")
+    a2.set_title("(b) regions and the safety boundary", fontsize=10)
+    a2.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+def _edges(c: np.ndarray) -> np.ndarray:
+    """Cell edges around centres ``c`` (half-way between neighbours; a lone centre gets +-0.5)."""
+    c = np.asarray(c, dtype=float)
+    if c.size == 1:
+        return np.array([c[0] - 0.5, c[0] + 0.5])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+
+def _limits(c: np.ndarray) -> tuple[float, float]:
+    """Axis limits: the grid's range (half a cell more around a lone value)."""
+    return (float(c[0]), float(c[-1])) if c.size > 1 else (float(c[0]) - 0.5, float(c[0]) + 0.5)
