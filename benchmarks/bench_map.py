@@ -155,8 +155,8 @@ def main() -> int:
         finally:
             if tmp:
                 shutil.rmtree(tmp, ignore_errors=True)
-        report["map"] = {k: s[k] for k in ("command", "measured_wall_time_s", "wall_time_s", "runs", "steps",
-                                           "run_wall_time_s", "workers", "maps", "skipped")}
+        report["map"] = {k: s.get(k) for k in ("command", "measured_wall_time_s", "wall_time_s", "runs", "steps",
+                                           "run_wall_time_s", "run_cpu_time_s", "workers", "maps", "skipped")}
         print(f"  {s['runs']} runs, {s['steps']} steps, wall {s['measured_wall_time_s']:.0f} s "
               f"(sum of run times {s['run_wall_time_s']:.0f} s on {s['workers']} workers)")
         print(f"  {'record':<12} {'direction':<14} {'max YQ':>8}  allowable speed [km/h] at PGA [gal]")

@@ -149,6 +149,9 @@ def run(args: argparse.Namespace) -> int:
             progress.done(r, res)
 
         workers = args.workers or os.cpu_count() or 1
+        if not args.quiet:
+            where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{workers} local Dask workers"
+            print(f"vrbi map: {len(todo)} runs to compute ({n_cached} cached) on {where}", file=sys.stderr, flush=True)
         previous = signal.signal(signal.SIGTERM, _interrupt) if threading.current_thread() is threading.main_thread() else None
         try:
             info = _run_on_dask(todo, on_result, workers=None if args.scheduler else workers,
@@ -194,7 +197,7 @@ class _Progress:
             return
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
         self.bar = Progress(TextColumn("vrbi map"), BarColumn(), TextColumn("{task.fields[runs]}"),
-                            TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
+                            TextColumn("elapsed"), TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
                             speed_estimate_period=24 * 3600.0, transient=True)
         self.task = self.bar.add_task("map", total=self.total, runs=self._runs_text())
         self.bar.start()
@@ -310,6 +313,7 @@ def _summary(plan, maps, outputs, n_cached, n_computed, info, results, wall) -> 
         "runs_computed": n_computed,
         "steps": int(sum(r["steps"] for r in computed)),
         "run_wall_time_s": float(sum(r["wall_time_s"] for r in computed)),
+        "run_cpu_time_s": float(sum(r.get("cpu_time_s", float("nan")) for r in computed)),
         "workers": info["workers"],
         "scheduler": info["scheduler"],
         "wall_time_s": wall,
@@ -324,7 +328,7 @@ def _print_summary(s: dict) -> None:
     print(f"vrbi map: {s['scenario']} ({s['cars']} car{'s' if s['cars'] > 1 else ''}), {len(s['speeds_kmh'])} speeds x {len(s['pga_gal'])} PGA "
           f"levels x {len(s['arrival_offsets_s'])} arrival offset(s); {s['runs']} runs "
           f"({s['runs_cached']} cached, {s['runs_computed']} computed"
-          + (f" on {s['workers']} workers" if s["runs_computed"] else "") + f") in {s['wall_time_s']:.1f} s")
+          + (f" on {s['workers']} worker{'s' if s['workers'] != 1 else ''}" if s["runs_computed"] else "") + f") in {s['wall_time_s']:.1f} s")
     levels = list(s["maps"][0]["allowable_speed_kmh"]) if s["maps"] else []
     print(f"  {'record':<12} {'direction':<14} {'max YQ':>8}  " + "  ".join(f"v_allow({p} gal)" for p in levels))
     for m in s["maps"]:

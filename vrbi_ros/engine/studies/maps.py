@@ -253,19 +253,21 @@ def run_map_task(run: MapRun, *, cache: dict | None = None, progress=None) -> di
     of every direction the run gives.
 
     Returns a JSON-ready dict: ``record``, ``speed_kmh``, ``arrival_offset_s``, ``pga_gal``,
-    ``max_yq`` (direction -> list over PGA), ``steps``, ``wall_time_s``, ``key``.
+    ``max_yq`` (direction -> list over PGA), ``steps``, ``wall_time_s``, ``cpu_time_s`` (of this
+    process: less than the wall time when the machine is shared), ``key``.
     ``cache`` is the Simulation cache of this worker (system and structure inverse).
     """
     from .simulate import Simulation
 
-    t0 = _time.perf_counter()
+    t0, c0 = _time.perf_counter(), _time.process_time()
     sim = Simulation(run.scenario, columns="superposition", track_a=run.track_a, cache=cache)
     _, V, H = sim.run_superposition(progress=progress)
     V, H = filter_columns(V, H, sim.dt, run.scenario.yq_filter_hz)
     rows = {d: max_yq_rows(V, H, run.pga_gal, d == "bidirectional").tolist() for d in run.directions}
     return {"key": run.key, "record": run.record, "speed_kmh": run.speed_kmh,
             "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), "max_yq": rows,
-            "steps": int(sim.n_steps), "wall_time_s": _time.perf_counter() - t0}
+            "steps": int(sim.n_steps), "wall_time_s": _time.perf_counter() - t0,
+            "cpu_time_s": _time.process_time() - c0}
 
 
 def max_yq_rows(V: np.ndarray, H: np.ndarray, pga_gal, bidirectional: bool) -> np.ndarray:
