@@ -22,6 +22,8 @@ SUBCOMMANDS = {
     "simulate": "simulate",
     "map": "map",
     "launch": "launch",
+    "monitor": "monitor",
+    "replay": "replay",
 }
 
 
