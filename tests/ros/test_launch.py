@@ -3,7 +3,8 @@
 Exact answer: the graph steps the engine with the same samples as the batch run
 ``Simulation(scenario).run()`` and the monitor applies the same force filter and tracker, so
 the maximum YQ, its place and time, the level and the validity flag equal the batch summary
-(to 1e-9 relative; in fact bit for bit), and every stream holds steps + 1 messages, none lost.
+(to 1e-9 relative; only the BLAS thread count - one per node under the launcher - can change the
+last digits), and every stream holds steps + 1 messages, none lost.
 
 The launcher runs as a subprocess in the session's ROS_DOMAIN_ID (tests/conftest.py) with
 LOCALHOST discovery; bags and recordings go to the test's tmp_path.
