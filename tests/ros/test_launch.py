@@ -35,7 +35,13 @@ CORE_NODES = ("derailment_monitor", "vrbi_solver", "ground_motion_publisher")
 
 
 def launch(args, cwd: Path, timeout: float = 120.0) -> subprocess.CompletedProcess:
-    return subprocess.run([*LAUNCH, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([*LAUNCH, *map(str, args)], cwd=cwd, env=env_in(cwd), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def env_in(folder: Path) -> dict:
+    """The session's environment, with the launcher's scratch folders (node logs) in ``folder``."""
+    return dict(os.environ, TMPDIR=str(folder))
 
 
 def batch_summary(name: str, **overrides) -> dict:
@@ -138,7 +144,8 @@ def children(pid: int) -> dict[int, str]:
 def start_long_run(tmp_path: Path) -> tuple[subprocess.Popen, dict[int, str]]:
     """A 30 s run at real time, without recorder and logger; returns once every node is up."""
     proc = subprocess.Popen([*LAUNCH, "resting_car", "--duration", "30", "--rate", "1", "--no-bag", "--no-rrd"],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=tmp_path, env=env_in(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
     deadline = time.monotonic() + 60
     nodes: dict[int, str] = {}
     while time.monotonic() < deadline and proc.poll() is None:

@@ -13,11 +13,19 @@ ground-motion publisher last.  The launcher's own node subscribes to every topic
 lost = samples of a stream's EndOfStream ``total_count`` that never arrived).
 
 The run is over when every stream's EndOfStream, all its samples and the monitor's final
-DerailmentStatus have arrived; the nodes then exit by themselves (the launcher interrupts
-any that do not).  A node that dies (exit status not 0) ends the run at once: the others are
-interrupted and the launcher exits 1 naming the node, its exit status and the tail of its
-output.  Ctrl-C interrupts every node (they end their streams with an "aborted" EndOfStream)
-and exits 130.  Exit status 0 only for a completed run with no message lost.
+DerailmentStatus have arrived at the launcher and the recorder and logger (which exit by
+themselves once they hold the whole run) have exited; the launcher then stops the publisher,
+solver and monitor, which it started with ``exit_when_done: false`` so that they keep serving
+their transient-local history and any repair until every consumer has everything (a node that
+exits as soon as it has sent its last sample can take data with it that a slowly discovered
+subscriber has not yet received).  A node that dies (exit status not 0) ends the run at once:
+the others are interrupted and the launcher exits 1 naming the node, its exit status and the
+tail of its output.  Ctrl-C (or SIGTERM) interrupts every node (they end their streams with an
+"aborted" EndOfStream) and exits 130.  Exit status 0 only for a completed run with no message
+lost; 2 for bad input.
+
+Node processes get one BLAS thread each (OPENBLAS/OMP/MKL_NUM_THREADS=1 unless set): several
+busy processes with default OpenBLAS pools oversubscribe the cores.
 
 The mcap_recorder and rerun_logger nodes are launched when their modules are installed;
 otherwise the launcher warns and runs without them (bag / rrd then null in the summary).
