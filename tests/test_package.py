@@ -33,6 +33,8 @@ IMPORT_TO_ROSDEP = {
     "dask": "python3-dask-pip",
     "rerun": "python3-rerun-sdk-pip",
     "catkin_pkg": "python3-catkin-pkg",
+    "rcl_interfaces": "rcl_interfaces",
+    "rosgraph_msgs": "rosgraph_msgs",
     "rclpy": "rclpy",
     "ament_index_python": "ament_index_python",
     "std_msgs": "std_msgs",

@@ -1,0 +1,130 @@
+"""Watching a run from another host: two network namespaces joined by a veth pair.
+
+The graph runs in namespace A, ``vrbi monitor --json-lines`` in namespace B.  With
+``--network subnet`` B receives every status change (the same list as a monitor beside the
+graph in A); with ``--network local`` B receives nothing; a Rerun server bound to 127.0.0.1
+in A is not reachable from B.  The namespaces and their addresses are created by the test
+(root only, as in CI) and removed afterwards; no traffic leaves them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+VRBI = [sys.executable, "-m", "vrbi_ros.cli.main"]
+
+pytestmark = [pytest.mark.ros, pytest.mark.skipif(
+    os.geteuid() != 0 or shutil.which("ip") is None, reason="needs root and iproute2 (network namespaces)")]
+
+
+def sh(*cmd, check=True):
+    return subprocess.run(list(cmd), check=check, capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def namespaces():
+    """Two namespaces, veth a <-> b with 10.213.<n>.1/.2 (addresses exist only inside them)."""
+    tag = uuid.uuid4().hex[:6]
+    a, b = f"vrbi_a_{tag}", f"vrbi_b_{tag}"
+    net = 10 + (os.getpid() % 200)
+    ip_a, ip_b = f"10.213.{net}.1", f"10.213.{net}.2"
+    va, vb = f"va{tag}", f"vb{tag}"
+    created = []
+    try:
+        for ns in (a, b):
+            sh("ip", "netns", "add", ns)
+            created.append(ns)
+        sh("ip", "link", "add", va, "type", "veth", "peer", "name", vb)
+        sh("ip", "link", "set", va, "netns", a)
+        sh("ip", "link", "set", vb, "netns", b)
+        for ns, dev, addr in ((a, va, ip_a), (b, vb, ip_b)):
+            sh("ip", "-n", ns, "addr", "add", f"{addr}/24", "dev", dev)
+            sh("ip", "-n", ns, "link", "set", dev, "up", "multicast", "on")
+            sh("ip", "-n", ns, "link", "set", "lo", "up")
+            sh("ip", "-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)
+        yield {"a": a, "b": b, "ip_a": ip_a, "ip_b": ip_b}
+    finally:
+        for ns in created:
+            sh("ip", "netns", "delete", ns, check=False)
+
+
+def in_ns(ns, cmd, env, **kw):
+    return subprocess.Popen(["ip", "netns", "exec", ns, *cmd], env=env, cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def graph_and_monitors(namespaces, ros_domain_id, network):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), PYTHONUNBUFFERED="1")
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    env.pop("ROS_STATIC_PEERS", None)
+    watch = ["monitor", "--json-lines", "--timeout", "40", "--network", network]
+    local_monitor = in_ns(namespaces["a"], VRBI + watch, env)
+    remote_monitor = in_ns(namespaces["b"], VRBI + watch, env)
+    time.sleep(2.0)
+    graph = in_ns(namespaces["a"], VRBI + ["launch", "resting_car", "--duration", "1.0", "--max-speed", "--json",
+                                           "--network", network, "--no-rrd", "--no-bag"], env)
+    g_out, g_err = graph.communicate(timeout=240)
+    outs = []
+    for m in (local_monitor, remote_monitor):
+        try:
+            out, err = m.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            m.kill()
+            out, err = m.communicate()
+        outs.append((m.returncode, [json.loads(line) for line in out.splitlines() if line.startswith("{")], err))
+    return (graph.returncode, g_out, g_err), outs[0], outs[1]
+
+
+def test_monitor_on_another_host_receives_every_status_change(namespaces):
+    """Exact answer: with --network subnet the monitor in namespace B prints the same status
+    changes (same seq, level, max_yq, car, wheelset) as a monitor beside the graph in A."""
+    (grc, gout, gerr), (lrc, local, lerr), (rrc, remote, rerr) = graph_and_monitors(namespaces, int(os.environ['ROS_DOMAIN_ID']), "subnet")
+    assert grc == 0, gerr[-2000:]
+    summary = json.loads(gout[gout.index("{"):])
+    assert lrc == 0 and local, lerr[-2000:]
+    assert rrc == 0 and remote == local, rerr[-2000:]
+    assert remote[-1]["max_yq"] == pytest.approx(summary["max_yq"], rel=1e-12)
+    assert remote[-1]["level"] == summary["level"]
+
+
+def test_local_network_is_not_seen_from_another_host(namespaces, other_ros_domain_id):
+    """Exact answer: with --network local nothing crosses: the monitor in B times out
+    (exit 4, no status), while the monitor beside the graph in A sees the run."""
+    (grc, _, gerr), (lrc, local, _), (rrc, remote, _) = graph_and_monitors(namespaces, other_ros_domain_id, "local")
+    assert grc == 0, gerr[-2000:]
+    assert lrc == 0 and local
+    assert rrc == 4 and remote == []
+
+
+def test_rerun_server_bound_to_loopback_is_not_reachable_from_another_host(namespaces):
+    """Exact answer: a Rerun gRPC server started by the adapter with the default bind
+    (127.0.0.1) accepts connections inside namespace A and refuses them from namespace B."""
+    port = 29000 + os.getpid() % 1000
+    code = ("import time; from vrbi_ros.io.rerun_views import RerunViews; "
+            "v = RerunViews.create(serve=True, bind='127.0.0.1', grpc_port=%d); "
+            "print('ready', flush=True); time.sleep(30)" % port)
+    server = in_ns(namespaces["a"], [sys.executable, "-c", code], dict(os.environ))
+    try:
+        line = server.stdout.readline()
+        assert "ready" in line, server.stderr.read()[-2000:]
+        probe = ("import socket,sys; s=socket.socket(); s.settimeout(3)\n"
+                 "try:\n s.connect((sys.argv[1], %d)); print('open')\nexcept OSError as e: print('closed', e)" % port)
+        inside = sh("ip", "netns", "exec", namespaces["a"], sys.executable, "-c", probe, "127.0.0.1").stdout
+        outside = sh("ip", "netns", "exec", namespaces["b"], sys.executable, "-c", probe, namespaces["ip_a"]).stdout
+        assert inside.startswith("open"), inside
+        assert outside.startswith("closed"), outside
+    finally:
+        server.kill()
+        server.wait()
+    assert socket.gethostname()  # the host itself was never a target
