@@ -96,6 +96,8 @@ def add_parser(sub) -> None:
     p.add_argument("--no-bag", action="store_true", help="do not record a bag")
     p.add_argument("--no-rrd", action="store_true", help="do not run the Rerun logger")
     p.add_argument("--serve-rerun", action="store_true", help="also serve the run live to a Rerun viewer")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDR",
+                   help="address the Rerun server and web viewer bind (default 127.0.0.1: this machine only)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--record", metavar="NAME_OR_PATH", help="ground-motion record (bundled name or file)")
     p.add_argument("--pga", type=float, metavar="GAL", help="lateral PGA [gal]")
@@ -206,6 +208,7 @@ def _plan(args) -> Plan:
     if "rerun_logger" in names:
         plan.params["rrd_path"] = plan.rrd or ""
         plan.params["serve"] = bool(args.serve_rerun)
+        plan.params["bind"] = args.bind
     return plan
 
 
