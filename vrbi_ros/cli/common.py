@@ -56,6 +56,18 @@ def parse_range(text: str, name: str, *, allow_zero: bool = True) -> np.ndarray:
     return values
 
 
+def add_scenario_overrides(parser: argparse.ArgumentParser, *, record_help: str) -> None:
+    """The scenario overrides shared by ``simulate`` and ``launch``."""
+    parser.add_argument("--record", metavar="NAME_OR_PATH", help=record_help)
+    parser.add_argument("--pga", type=float, metavar="GAL", help="lateral PGA [gal]")
+    d = parser.add_mutually_exclusive_group()
+    d.add_argument("--vertical", action="store_true", help="lateral + vertical ground motion (bi-directional)")
+    d.add_argument("--lateral-only", action="store_true", help="lateral ground motion only")
+    parser.add_argument("--speed", type=float, metavar="KMH", help="train speed [km/h]")
+    parser.add_argument("--cars", type=int, metavar="N", help="number of cars")
+    parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: automatic)")
+
+
 def add_record_options(parser: argparse.ArgumentParser, *, required: bool = True) -> None:
     """--record NAME_OR_PATH plus the options a plain-text record needs."""
     parser.add_argument("--record", required=required, metavar="NAME_OR_PATH",

@@ -49,7 +49,7 @@ from pathlib import Path
 
 import yaml
 
-from .common import print_json
+from .common import add_scenario_overrides, print_json
 from .network import add_network_options, apply_network_options
 
 #: BLAS thread pools, one thread per node process unless set: the graph runs several busy
@@ -99,14 +99,7 @@ def add_parser(sub) -> None:
     p.add_argument("--bind", default="127.0.0.1", metavar="ADDR",
                    help="address the Rerun server and web viewer bind (default 127.0.0.1: this machine only)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.add_argument("--record", metavar="NAME_OR_PATH", help="ground-motion record (bundled name or file)")
-    p.add_argument("--pga", type=float, metavar="GAL", help="lateral PGA [gal]")
-    d = p.add_mutually_exclusive_group()
-    d.add_argument("--vertical", action="store_true", help="lateral + vertical ground motion (bi-directional)")
-    d.add_argument("--lateral-only", action="store_true", help="lateral ground motion only")
-    p.add_argument("--speed", type=float, metavar="KMH", help="train speed [km/h]")
-    p.add_argument("--cars", type=int, metavar="N", help="number of cars")
-    p.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: automatic)")
+    add_scenario_overrides(p, record_help="ground-motion record (bundled name or file)")
     p.add_argument("--window", type=int, default=32, metavar="N",
                    help="flow control: samples in flight ahead of the solver (default 32)")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import atomic_path, parse_range, print_json
+from .common import add_scenario_overrides, atomic_path, parse_range, print_json
 
 
 def add_parser(sub) -> None:
@@ -22,14 +22,7 @@ def add_parser(sub) -> None:
                        description="Run a scenario (config/scenarios/*.yaml or a path) of the coupled "
                                    "train-track-bridge system under an earthquake record.")
     p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML, or a bundled name (resting_car, moving_train)")
-    p.add_argument("--record", metavar="NAME_OR_PATH", help="record (bundled name or file); comma list with --pga-sweep")
-    p.add_argument("--pga", type=float, metavar="GAL", help="lateral PGA [gal]")
-    d = p.add_mutually_exclusive_group()
-    d.add_argument("--vertical", action="store_true", help="lateral + vertical ground motion (bi-directional)")
-    d.add_argument("--lateral-only", action="store_true", help="lateral ground motion only")
-    p.add_argument("--speed", type=float, metavar="KMH", help="train speed [km/h]")
-    p.add_argument("--cars", type=int, metavar="N", help="number of cars")
-    p.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: automatic)")
+    add_scenario_overrides(p, record_help="record (bundled name or file); comma list with --pga-sweep")
     p.add_argument("--pga-sweep", metavar="A:B:S", help="maximum YQ against lateral PGA [gal] (Figure 10)")
     p.add_argument("--out", metavar="DIR", help="write time histories (NetCDF) and figures here")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
