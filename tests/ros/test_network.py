@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -65,23 +66,30 @@ def in_ns(ns, cmd, env, **kw):
 
 
 def graph_and_monitors(namespaces, ros_domain_id, network):
+    """Monitors in A and B, then the graph in A; the remote monitor is stopped (SIGINT) a few
+    seconds after the graph and the local monitor have finished, so its silence is measured
+    over the whole run however slow the machine is."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), PYTHONUNBUFFERED="1")
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     env.pop("ROS_STATIC_PEERS", None)
-    watch = ["monitor", "--json-lines", "--timeout", "40", "--network", network]
-    local_monitor = in_ns(namespaces["a"], VRBI + watch, env)
+    watch = ["monitor", "--json-lines", "--network", network]
+    local_monitor = in_ns(namespaces["a"], VRBI + watch + ["--timeout", "600"], env)
     remote_monitor = in_ns(namespaces["b"], VRBI + watch, env)
     time.sleep(2.0)
     graph = in_ns(namespaces["a"], VRBI + ["launch", "resting_car", "--duration", "1.0", "--max-speed", "--json",
                                            "--network", network, "--no-rrd", "--no-bag"], env)
-    g_out, g_err = graph.communicate(timeout=240)
+    g_out, g_err = graph.communicate(timeout=600)
     outs = []
-    for m in (local_monitor, remote_monitor):
+    for m, grace in ((local_monitor, 60), (remote_monitor, 5)):
         try:
-            out, err = m.communicate(timeout=60)
+            out, err = m.communicate(timeout=grace)
         except subprocess.TimeoutExpired:
-            m.kill()
-            out, err = m.communicate()
+            m.send_signal(signal.SIGINT)
+            try:
+                out, err = m.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                m.kill()
+                out, err = m.communicate()
         outs.append((m.returncode, [json.loads(line) for line in out.splitlines() if line.startswith("{")], err))
     return (graph.returncode, g_out, g_err), outs[0], outs[1]
 
@@ -99,12 +107,13 @@ def test_monitor_on_another_host_receives_every_status_change(namespaces):
 
 
 def test_local_network_is_not_seen_from_another_host(namespaces, other_ros_domain_id):
-    """Exact answer: with --network local nothing crosses: the monitor in B times out
-    (exit 4, no status), while the monitor beside the graph in A sees the run."""
+    """Exact answer: with --network local nothing crosses: the monitor in B receives no status
+    over the whole run (it is interrupted afterwards: exit 130), while the monitor beside the
+    graph in A sees the run."""
     (grc, _, gerr), (lrc, local, _), (rrc, remote, _) = graph_and_monitors(namespaces, other_ros_domain_id, "local")
     assert grc == 0, gerr[-2000:]
     assert lrc == 0 and local
-    assert rrc == 4 and remote == []
+    assert rrc == 130 and remote == []
 
 
 def test_rerun_server_bound_to_loopback_is_not_reachable_from_another_host(namespaces):

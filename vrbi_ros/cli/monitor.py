@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
                 watch.expected = int(msg.total_count)
 
         node.create_subscription(WheelsetSafety, qos.WHEELSET_SAFETY, watch.on_safety, qos.STREAM_QOS)
-        node.create_subscription(DerailmentStatus, qos.DERAILMENT_STATUS, on_status, qos.LATCHED_QOS)
+        node.create_subscription(DerailmentStatus, qos.DERAILMENT_STATUS, on_status, qos.STATUS_QOS)
         node.create_subscription(EndOfStream, qos.END_OF_STREAM, on_end, qos.END_OF_STREAM_QOS)
         executor = SingleThreadedExecutor()
         executor.add_node(node)

@@ -36,7 +36,8 @@ from vrbi_ros.io.messages import (SequenceChecker, SequenceError, contact_forces
                                   diagnostic_status, end_of_stream_msg, time_to_stamp, wheelset_safety_to_msg)
 from vrbi_ros.nodes import declare, run_node
 from vrbi_ros.nodes.qos import (CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,
-                                END_OF_STREAM_QOS, LATCHED_QOS, RUN_INFO, STREAM_QOS, WHEELSET_SAFETY)
+                                END_OF_STREAM_QOS, LATCHED_QOS, RUN_INFO, STATUS_QOS, STREAM_QOS,
+                                WHEELSET_SAFETY)
 
 _DIAGNOSTIC_LEVEL = {safety.SAFE: DiagnosticStatus.OK, safety.POSSIBLE_DERAILMENT: DiagnosticStatus.WARN,
                      safety.DERAILMENT: DiagnosticStatus.ERROR}
@@ -71,7 +72,7 @@ class DerailmentMonitor(Node):
         self._upstream_reason = ""
 
         self._safety_pub = self.create_publisher(WheelsetSafety, WHEELSET_SAFETY, STREAM_QOS)
-        self._status_pub = self.create_publisher(DerailmentStatus, DERAILMENT_STATUS, LATCHED_QOS)
+        self._status_pub = self.create_publisher(DerailmentStatus, DERAILMENT_STATUS, STATUS_QOS)
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.create_subscription(RunInfo, RUN_INFO, self._on_run_info, LATCHED_QOS)

@@ -20,8 +20,14 @@ Profiles
 
 Subscribe to streams with ``STREAM_QOS`` as well, to receive that history.
 
-``LATCHED_QOS`` (``/vrbi/run_info``, ``/vrbi/derailment_status``): reliable, transient-local,
-KEEP_LAST 1 - a late subscriber gets the latest value only.
+``LATCHED_QOS`` (``/vrbi/run_info``): reliable, transient-local, KEEP_LAST 1 - a late
+subscriber gets the latest value only.
+
+``STATUS_QOS`` (``/vrbi/derailment_status``): reliable, transient-local, KEEP_LAST 256.  The
+status is latched (the last message is the current summary), but its history of level
+changes is kept too, so that a monitor joining late - on another host discovery can take
+longer than a short run - still receives every status change (the monitor dedups by
+``seq``).  Status changes are few (one per change of level, plus the first and the last).
 
 ``END_OF_STREAM_QOS`` (``/vrbi/end_of_stream``): reliable, transient-local, KEEP_LAST 8.  One
 topic carries the :class:`vrbi_msgs.msg.EndOfStream` of every stream (``msg.topic`` names the
@@ -49,7 +55,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 __all__ = [
     "GROUND_MOTION", "RUN_INFO", "END_OF_STREAM", "CONTACT_FORCES", "BRIDGE_STATE",
     "WHEELSET_SAFETY", "DERAILMENT_STATUS", "DIAGNOSTICS", "STREAMS", "TOPICS",
-    "STREAM_QOS", "LATCHED_QOS", "END_OF_STREAM_QOS", "DIAGNOSTICS_QOS",
+    "STREAM_QOS", "LATCHED_QOS", "STATUS_QOS", "END_OF_STREAM_QOS", "DIAGNOSTICS_QOS",
     "topic_types", "qos_for",
 ]
 
@@ -73,6 +79,9 @@ STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=256,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 END_OF_STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=8,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -88,7 +97,7 @@ TOPICS: dict[str, tuple[str, QoSProfile]] = {
     CONTACT_FORCES: ("vrbi_msgs/ContactForces", STREAM_QOS),
     BRIDGE_STATE: ("vrbi_msgs/BridgeState", STREAM_QOS),
     WHEELSET_SAFETY: ("vrbi_msgs/WheelsetSafety", STREAM_QOS),
-    DERAILMENT_STATUS: ("vrbi_msgs/DerailmentStatus", LATCHED_QOS),
+    DERAILMENT_STATUS: ("vrbi_msgs/DerailmentStatus", STATUS_QOS),
     DIAGNOSTICS: ("diagnostic_msgs/DiagnosticArray", DIAGNOSTICS_QOS),
 }
 
