@@ -58,6 +58,10 @@ def safety_map(m, title: str, path: Path) -> str:
         ys = np.column_stack([pe[:-1], pe[1:]]).ravel()
         (line,) = a2.plot(xs, ys, color="black", lw=2, label="maximum allowable speed")
         handles.append(line)
+        if np.all(allow[ok] == v[-1]) and ok.all():
+            a2.text(0.5, 0.5, f"safe everywhere: every mapped speed (up to {v[-1]:g} km/h)\nis allowed at every PGA",
+                    transform=a2.transAxes, ha="center", va="center", fontsize=10,
+                    bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "black"})
     for ax in (a1, a2):
         for g, label in CODE_LEVELS:
             if p[0] <= g <= p[-1]:
