@@ -1,0 +1,104 @@
+"""Benchmark: the default scenario through the multi-process node graph (`vrbi launch`).
+
+1. ``--max-speed``: the whole graph (publisher, solver, monitor, MCAP recorder, Rerun logger,
+   each its own process): streaming time from the first GroundMotion to the last
+   WheelsetSafety seen by an observer, simulated seconds per streaming second (target >= 10),
+   and the messages lost (from the launcher's own count and the observer's seq check).
+2. ``--rate 1``: latency from GroundMotion seq i to WheelsetSafety seq i, both received by the
+   same observer process (so the clocks agree), p50 and p99.
+
+The observer is an rclpy node in this process on the same ROS_DOMAIN_ID (default: a random
+one in 150..199 to stay clear of other runs), started before the graph.
+
+    .venv/bin/python benchmarks/bench_graph.py [--cars 15] [--duration 0]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import random  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def observe_run(launch_args: list[str]) -> dict:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from vrbi_msgs.msg import GroundMotion, WheelsetSafety
+    from vrbi_ros.nodes import qos
+
+    rclpy.init()
+    got = {"gm": {}, "ws": {}}
+    try:
+        node = rclpy.create_node("bench_observer")
+        node.create_subscription(GroundMotion, qos.GROUND_MOTION,
+                                 lambda m: got["gm"].setdefault(m.seq, time.monotonic()), qos.STREAM_QOS)
+        node.create_subscription(WheelsetSafety, qos.WHEELSET_SAFETY,
+                                 lambda m: got["ws"].setdefault(m.seq, time.monotonic()), qos.STREAM_QOS)
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        stop = threading.Event()
+        spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.01) for _ in iter(stop.is_set, True)],
+                                   daemon=True)
+        spinner.start()
+        time.sleep(1.0)
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [sys.executable, "-m", "vrbi_ros.cli.main", "launch", "moving_train", "--json",
+                   "--bag", f"{tmp}/run.mcap", "--rrd", f"{tmp}/run.rrd", *launch_args]
+            t0 = time.monotonic()
+            out = subprocess.run(cmd, capture_output=True, text=True)
+            wall = time.monotonic() - t0
+        time.sleep(1.0)
+        stop.set()
+        spinner.join()
+    finally:
+        rclpy.try_shutdown()
+    if out.returncode != 0:
+        raise SystemExit(f"vrbi launch failed ({out.returncode}): {out.stderr[-2000:]}")
+    summary = json.loads(out.stdout[out.stdout.index("{"):])
+    gm, ws = got["gm"], got["ws"]
+    n = max(ws) + 1 if ws else 0
+    common = [i for i in range(n) if i in gm and i in ws]
+    lat = np.array([ws[i] - gm[i] for i in common])
+    stream = (max(ws.values()) - min(gm.values())) if ws and gm else float("nan")
+    return {"launch_wall_s": wall, "streaming_s": stream, "simulated_time_s": summary["simulated_time_s"],
+            "samples": n, "observer_missing": {"ground_motion": n - len(gm), "wheelset_safety": n - len(ws)},
+            "messages_lost": summary["messages_lost"], "max_yq": summary["max_yq"],
+            "latency_ms": {"p50": float(np.percentile(lat, 50) * 1e3), "p99": float(np.percentile(lat, 99) * 1e3),
+                           "max": float(lat.max() * 1e3)} if lat.size else None}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--cars", type=int, default=15)
+    p.add_argument("--duration", type=float, default=0.0, help="run length [s] (0 = the whole scenario)")
+    args = p.parse_args()
+    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 199)))
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    common = ["--cars", str(args.cars)] + (["--duration", str(args.duration)] if args.duration else [])
+    fast = observe_run(["--max-speed", *common])
+    fast["realtime_factor"] = fast["simulated_time_s"] / fast["streaming_s"]
+    paced = observe_run(["--rate", "1", *common])
+    print(f"max speed: {fast['simulated_time_s']:.2f} s simulated streamed in {fast['streaming_s']:.2f} s "
+          f"-> {fast['realtime_factor']:.2f} x real time (target 10); launch wall {fast['launch_wall_s']:.1f} s; "
+          f"messages lost {fast['messages_lost']}")
+    la = paced["latency_ms"]
+    print(f"rate 1: GroundMotion -> WheelsetSafety latency p50 {la['p50']:.2f} ms, p99 {la['p99']:.2f} ms, "
+          f"max {la['max']:.2f} ms over {paced['samples']} samples; messages lost {paced['messages_lost']}")
+    print(json.dumps({"max_speed": fast, "rate_1": paced, "cars": args.cars, "ros_domain_id": os.environ["ROS_DOMAIN_ID"]}))
+
+
+if __name__ == "__main__":
+    main()
