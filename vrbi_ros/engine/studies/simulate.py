@@ -209,13 +209,18 @@ class Simulation:
         """Advance one step with ground sample ``ground = (acc, vel, disp)`` at the new time
         (default: the scenario's own motion); returns that step's results (column 0 for
         superposition runs: gravity only)."""
+        disp = self._advance(ground)
+        return self._result(disp)
+
+    def _advance(self, ground=None) -> np.ndarray:
+        """Step the coupled system once; returns the ground displacement used."""
         if self.step_index >= self.n_steps:
             raise RuntimeError(f"the run has ended after {self.n_steps} steps")
         i = self.step_index + 1
         acc, vel, disp = self.ground_sample(i) if ground is None else (np.asarray(g, dtype=float) for g in ground)
         self.stepper.step(*self._ground_columns(acc, vel, disp))
         self.step_index = i
-        return self._result(disp)
+        return disp
 
     def _result(self, disp, *, initial: bool = False) -> StepResult:
         V, H = self.contact_forces()
@@ -341,7 +346,7 @@ class Simulation:
         H = np.zeros_like(V)
         V[0], H[0] = self.contact_forces()
         for i in range(1, n):
-            self.step()
+            self._advance()                      # no per-step outputs: only the forces are kept
             V[i], H[i] = self.contact_forces()
             if progress is not None:
                 progress(i, n - 1)
