@@ -155,3 +155,11 @@ def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def wait_all_acked(publishers, timeout_s: float) -> bool:
+    """Wait until every subscriber has acknowledged everything the publishers sent (at most
+    ``timeout_s`` [s] each); True when all did."""
+    from rclpy.duration import Duration
+
+    return all(p.wait_for_all_acked(Duration(seconds=timeout_s)) for p in publishers)

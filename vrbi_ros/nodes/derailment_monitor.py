@@ -34,7 +34,7 @@ from vrbi_msgs.msg import ContactForces, DerailmentStatus, EndOfStream, RunInfo,
 from vrbi_ros.engine import safety
 from vrbi_ros.io.messages import (SequenceChecker, SequenceError, contact_forces_from_msg, derailment_status_to_msg,
                                   diagnostic_status, end_of_stream_msg, time_to_stamp, wheelset_safety_to_msg)
-from vrbi_ros.nodes import declare, run_node
+from vrbi_ros.nodes import declare, run_node, wait_all_acked
 from vrbi_ros.nodes.qos import (CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,
                                 END_OF_STREAM_QOS, LATCHED_QOS, RUN_INFO, STATUS_QOS, STREAM_QOS,
                                 WHEELSET_SAFETY)
@@ -189,10 +189,7 @@ class DerailmentMonitor(Node):
 
     def flush(self, timeout_s: float) -> bool:
         """Wait until every subscriber has acknowledged everything sent (at most ``timeout_s``)."""
-        from rclpy.duration import Duration
-
-        return all(p.wait_for_all_acked(Duration(seconds=timeout_s))
-                   for p in (self._safety_pub, self._status_pub, self._eos_pub, self._diag_pub))
+        return wait_all_acked((self._safety_pub, self._status_pub, self._eos_pub, self._diag_pub), timeout_s)
 
 
 def main(args=None) -> int:

@@ -32,7 +32,8 @@ from vrbi_msgs.msg import BridgeState, ContactForces, EndOfStream, GroundMotion,
 from vrbi_ros.engine.studies.simulate import Simulation
 from vrbi_ros.io.messages import (SequenceChecker, SequenceError, bridge_state_to_msg, contact_forces_to_msg,
                                   diagnostic_status, end_of_stream_msg, ground_motion_from_msg, time_to_stamp)
-from vrbi_ros.nodes import declare, declare_scenario_parameters, run_info_for, run_node, scenario_from_parameters
+from vrbi_ros.nodes import (declare, declare_scenario_parameters, run_info_for, run_node, scenario_from_parameters,
+                            wait_all_acked)
 from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,
                                 END_OF_STREAM_QOS, GROUND_MOTION, LATCHED_QOS, RUN_INFO, STREAM_QOS)
 
@@ -183,10 +184,7 @@ class VrbiSolver(Node):
 
     def flush(self, timeout_s: float) -> bool:
         """Wait until every subscriber has acknowledged everything sent (at most ``timeout_s``)."""
-        from rclpy.duration import Duration
-
-        return all(p.wait_for_all_acked(Duration(seconds=timeout_s))
-                   for p in (self._forces_pub, self._bridge_pub, self._eos_pub, self._diag_pub))
+        return wait_all_acked((self._forces_pub, self._bridge_pub, self._eos_pub, self._diag_pub), timeout_s)
 
 
 def _header(time_s: float):
