@@ -11,10 +11,13 @@ Two layouts are supported:
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["config_dir"]
+__all__ = ["config_dir", "atomic_path"]
 
 _PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
@@ -43,3 +46,19 @@ def _candidates() -> list[Path]:
     found += [prefix / share for prefix in _PACKAGE_DIR.parents]
     found += [Path(p) / share for p in dict.fromkeys((sys.prefix, sys.base_prefix))]
     return found
+
+
+@contextmanager
+def atomic_path(path: str | Path):
+    """Yield a temporary path beside ``path``; on success it replaces ``path`` atomically,
+    on failure it is removed: no half-written file is ever left at ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

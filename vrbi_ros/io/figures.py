@@ -3,11 +3,11 @@ maximum YQ against PGA.  Every figure is written atomically (temporary file, ren
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from vrbi_ros.engine.paths import atomic_path
 
 YQ_LINES = ((1.5, "possible derailment (1.5)", "orange"), (2.0, "derailment (2.0)", "red"))
 
@@ -20,15 +20,9 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> str:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
     finally:
         _pyplot().close(fig)
     return str(path)

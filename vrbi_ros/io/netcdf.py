@@ -9,14 +9,13 @@ the file is written to a temporary name and renamed, so no half-written file rem
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from scipy.io import netcdf_file
 
 from vrbi_ros import __version__
+from vrbi_ros.engine.paths import atomic_path
 
 #: name -> (dimensions, units, long name, attribute of RunResult, transform)
 VARIABLES = {
@@ -46,11 +45,8 @@ VARIABLES = {
 def write_run(path: str | Path, result, attributes: dict) -> Path:
     """Write a :class:`~vrbi_ros.engine.studies.simulate.RunResult` to ``path`` (.nc)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     n, cars = result.vertical_force.shape[:2]
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".nc", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         with netcdf_file(tmp, "w", version=2) as f:
             f.title = "vrbi_ros run: train on a bridge shaken by an earthquake"
             f.software = f"vrbi_ros {__version__}"
@@ -73,10 +69,6 @@ def write_run(path: str | Path, result, attributes: dict) -> Path:
                 var = f.createVariable(name, typecode, dims)
                 var[:] = np.asarray(data, dtype=np.int8 if typecode == "b" else float)
                 var.units, var.long_name = units, long_name
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -16,11 +16,11 @@ import dataclasses
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..paths import atomic_path
 from ..records import load_record
 from .scenario import ScenarioConfig, resolve_config_path
 
@@ -92,17 +92,11 @@ class MapCache:
     def store(self, run, result: dict) -> Path:
         """Write ``result`` for ``run`` atomically; returns the path."""
         p = self.path(run)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=".tmp", dir=p.parent)
-        try:
-            with os.fdopen(fd, "w") as fh:
+        with atomic_path(p) as tmp:
+            with open(tmp, "w") as fh:
                 json.dump(result, fh, indent=1)
                 fh.flush()
                 os.fsync(fh.fileno())
-            os.replace(tmp, p)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
         return p
 
 
