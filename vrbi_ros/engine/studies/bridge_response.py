@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..integration import Newmark
-from ..track_bridge.system import TRACK_A, TrackBridgeSystem
+from ..track_bridge.system import TrackBridgeSystem
 
 
 @dataclass(frozen=True)
@@ -54,9 +54,6 @@ def bridge_response(system: TrackBridgeSystem, acc: np.ndarray, vel: np.ndarray,
     n = acc.shape[0]
     stepper = Newmark(system.M, system.C, system.K, dt,
                       f0=system.seismic_force(acc[0], vel[0], disp[0]))
-    mid = system.midspan_dofs()
-    mid_idx = np.array([mid["u"], mid["v"], mid["w"], mid["theta"]])
-    valid = mid_idx >= 0
     on_span = np.array([on for _, _, on in system.ballast_nodes], dtype=bool)
     out_d = np.zeros((n, 4))
     out_a = np.zeros((n, 4))
@@ -65,8 +62,7 @@ def bridge_response(system: TrackBridgeSystem, acc: np.ndarray, vel: np.ndarray,
     vert = np.zeros(n)
 
     def record(i: int) -> None:
-        out_d[i, valid] = stepper.d[mid_idx[valid]]
-        out_a[i, valid] = stepper.a[mid_idx[valid]]
+        out_d[i], out_a[i] = system.midspan_response(stepper.d, stepper.a)
         out_a[i, :3] += acc[i]
         lat, ver = system.ballast_relative_displacement(stepper.d, disp[i])
         if lat.size:

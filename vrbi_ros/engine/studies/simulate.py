@@ -185,7 +185,6 @@ class Simulation:
                                       self.dt, gravity=gravity, t_end=self.t_end, inverse=cache["inverse"])
         V0, H0 = self.contact_forces()
         self.force_filter = safety.ContactForceFilter(self.dt, sc.yq_filter_hz, V0[0], H0[0])
-        self._mid = self.system.midspan_dofs()
         self._on_span = np.array([on for _, _, on in self.system.ballast_nodes], dtype=bool)
         self.step_index = 0
 
@@ -209,36 +208,33 @@ class Simulation:
         """Advance one step with ground sample ``ground = (acc, vel, disp)`` at the new time
         (default: the scenario's own motion); returns that step's results (column 0 for
         superposition runs: gravity only)."""
-        disp = self._advance(ground)
-        return self._result(disp)
+        acc, _, disp = self._advance(ground)
+        return self._result(acc, disp)
 
-    def _advance(self, ground=None) -> np.ndarray:
-        """Step the coupled system once; returns the ground displacement used."""
+    def _advance(self, ground=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step the coupled system once; returns the ground sample (acc, vel, disp) used."""
         if self.step_index >= self.n_steps:
             raise RuntimeError(f"the run has ended after {self.n_steps} steps")
         i = self.step_index + 1
         acc, vel, disp = self.ground_sample(i) if ground is None else (np.asarray(g, dtype=float) for g in ground)
         self.stepper.step(*self._ground_columns(acc, vel, disp))
         self.step_index = i
-        return disp
+        return acc, vel, disp
 
-    def _result(self, disp, *, initial: bool = False) -> StepResult:
+    def _result(self, acc, disp, *, initial: bool = False) -> StepResult:
+        """Results of state column 0 (gravity + ground motion; gravity only in a
+        superposition run, whose column 0 carries no ground motion)."""
         V, H = self.contact_forces()
         V0, H0 = V[0], H[0]
         Vf, Hf = (V0, H0) if initial else self.force_filter.step(V0, H0)
         res = safety.wheelset_yq(Vf, Hf)
         st = self.stepper
-        mid = self._mid
-        dcol = st.d[:, 0]
-        acol = st.ddd[:, 0]
-        g = np.asarray(disp, dtype=float)
-        acc_g = self.ground_sample(self.step_index)[0]
-        lat, ver = self.system.ballast_relative_displacement(dcol, g)
-        bridge = BridgeSample(
-            np.array([dcol[mid[c]] if mid[c] >= 0 else 0.0 for c in "uvw"]),
-            np.array([acol[mid[c]] if mid[c] >= 0 else 0.0 for c in "uvw"]) + acc_g,
-            float(dcol[mid["theta"]]), float(acol[mid["theta"]]),
-            float(np.abs(lat).max()), float(np.abs(ver).max()))
+        if self.columns != "single":
+            acc, disp = np.zeros(3), np.zeros(3)
+        md, ma = self.system.midspan_response(st.d[:, 0], st.ddd[:, 0])
+        lat, ver = self.system.ballast_relative_displacement(st.d[:, 0], np.asarray(disp, dtype=float))
+        bridge = BridgeSample(md[:3], ma[:3] + np.asarray(acc, dtype=float), float(md[3]), float(ma[3]),
+                              float(np.abs(lat).max()), float(np.abs(ver).max()))
         return StepResult(self.step_index, self.step_index * self.dt, V0, H0,
                           st.wheel_x(st.t), res.yq, res.syq, res.level, bridge, Vf, Hf)
 
@@ -258,7 +254,8 @@ class Simulation:
 
     def initial_result(self) -> StepResult:
         """The state at t = 0 (static equilibrium) in the form of a step result."""
-        return self._result(self.ground_sample(0)[2], initial=True)
+        acc, _, disp = self.ground_sample(0)
+        return self._result(acc, disp, initial=True)
 
     # ------------------------------------------------------------------ batch
     def run(self, progress=None) -> RunResult:

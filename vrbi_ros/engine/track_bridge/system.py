@@ -146,6 +146,8 @@ class TrackBridgeSystem:
             f1, f2 = girder_bending_frequencies(cfg, with_tracks=not bridge_only)
         self.rayleigh = RayleighDamping.calibrate(ratio, f1, f2)
         self._assemble()
+        mid = self.midspan_dofs()
+        self._midspan_idx = np.array([mid[c] for c in ("u", "v", "w", "theta")])
 
     # ------------------------------------------------------------------ numbering
     def _number_nodes(self) -> None:
@@ -351,6 +353,16 @@ class TrackBridgeSystem:
         xs = self.x[GIRDER]
         i = int(np.argmin(np.abs(xs - 0.5 * self.cfg.bridge.span)))
         return {c: self.dof(GIRDER, i, c) for c in COMPONENTS}
+
+    def midspan_response(self, d: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Girder midspan natural deformation (u, v, w [m], theta [rad]) and its acceleration
+        ([m/s^2], [rad/s^2]) from free-DOF displacement and acceleration vectors (n,); a
+        component held by a bearing is 0.  Add the ground acceleration for absolute values."""
+        idx = self._midspan_idx
+        valid = idx >= 0
+        out_d, out_a = np.zeros(4), np.zeros(4)
+        out_d[valid], out_a[valid] = d[idx[valid]], a[idx[valid]]
+        return out_d, out_a
 
     def dof_groups(self) -> dict[str, np.ndarray]:
         """Free-DOF index arrays by kind, for classifying modes: the girder's axial (u),
