@@ -28,13 +28,11 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 import time
 from pathlib import Path
 
 import yaml
 
-from .common import print_json
 from .network import add_network_options, apply_network_options
 
 
@@ -269,8 +267,20 @@ def _message_class(type_name: str, bag: str = ""):
         raise ValueError(f"{bag}: unknown schema: message type {type_name!r} is not installed here") from None
 
 
+MATCH_SETTLE_S = 0.5   # [s] for the subscribers' side of discovery to finish after ours
+
+
 def _wait_for_subscribers(node, pubs: dict, timeout: float) -> None:
-    """Give late-starting subscribers a moment to match (transient-local ones get history anyway)."""
+    """Give late-starting subscribers a moment to match (transient-local ones get history anyway).
+
+    Matching is seen by the publisher before the subscriber has discovered the publisher in
+    turn; samples sent in between reach it only later, in a burst, through the reliable
+    history.  So after a subscriber has just appeared, wait MATCH_SETTLE_S before playing,
+    to keep the recorded timing from the first message on."""
     deadline = time.monotonic() + timeout
+    waited = False
     while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs.values()):
+        waited = True
         time.sleep(0.05)
+    if waited and all(p.get_subscription_count() for p in pubs.values()):
+        time.sleep(MATCH_SETTLE_S)
