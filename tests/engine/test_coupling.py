@@ -76,10 +76,10 @@ def sprung_mass_modal(c, t_end, n_modes=10):
     def rhs(t, y):
         q, qd, z, zd = y[:n_modes], y[n_modes:2 * n_modes], y[-2], y[-1]
         x = c * t
-        phi, dphi = np.sin(k * x), k * np.cos(k * x)
+        phi = np.sin(k * x)
         vc = q @ phi
         F = KV * (z - vc)                             # spring force, up on the beam
-        qdd = -wn**2 * q + 2 / (MB * L) * (F - 0.0) * phi
+        qdd = -wn**2 * q + 2 / (MB * L) * F * phi
         zdd = -g - KV * (z - vc) / MV
         return np.concatenate([qd, qdd, [zd, zdd]])
 

@@ -150,6 +150,5 @@ def test_replay_to_rerun_without_ros(tmp_path, bag):
     out = replay(path, "--rerun", str(rrd))
     assert out.returncode == 0, out.stderr
     assert rrd.stat().st_size > 0
-    from rerun.chunk import RrdReader  # noqa: F401  (the reader the adapter's tests use)
     result = json.loads(out.stdout.splitlines()[-1])
     assert result["logged"].get("ContactForces", result["logged"].get("vrbi_msgs/msg/ContactForces")) == N

@@ -32,7 +32,7 @@ from std_msgs.msg import Header
 from vrbi_msgs.msg import ContactForces, DerailmentStatus, EndOfStream, RunInfo, WheelsetSafety
 
 from vrbi_ros.engine import safety
-from vrbi_ros.io.messages import (SequenceChecker, SequenceError, contact_forces_from_msg, derailment_status_to_msg,
+from vrbi_ros.io.messages import (SequenceChecker, contact_forces_from_msg, derailment_status_to_msg,
                                   diagnostic_status, end_of_stream_msg, time_to_stamp, wheelset_safety_to_msg)
 from vrbi_ros.nodes import declare, run_node, wait_all_acked
 from vrbi_ros.nodes.qos import (CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,

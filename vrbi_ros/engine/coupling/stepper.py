@@ -27,7 +27,6 @@ separate columns superpose exactly, which the safety maps use.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
