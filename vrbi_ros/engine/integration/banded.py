@@ -52,3 +52,4 @@ class BandedSPDSolver:
         if info != 0:
             raise ValueError(f"banded back-substitution failed (LAPACK info {info})")
         return x
+

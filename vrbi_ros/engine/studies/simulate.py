@@ -106,10 +106,18 @@ class Simulation:
     cache : dict, optional
         Shared between Simulations: the assembled system and the structure inverse are
         reused when the configuration, mesh and time step are the same.
+    members : sequence of ScenarioConfig, optional
+        Superposition runs only: several ground motions in one run (the safety maps put
+        every record and arrival offset of one speed in one run).  Each member is
+        ``scenario`` with another record, arrival or direction (the train, its speed, the
+        mesh and the time step are shared); it gets its own lateral column and, if its
+        direction is bidirectional, its own vertical column, after the gravity column 0
+        (:attr:`layout`, :meth:`member_columns`).  Default: ``scenario`` alone, in the
+        three columns gravity, lateral, vertical.
     """
 
     def __init__(self, scenario: ScenarioConfig, *, columns: str = "single", track_a: tuple | None = None,
-                 cache: dict | None = None):
+                 cache: dict | None = None, members=None):
         self.scenario = sc = scenario
         tb_cfg = load(TrackBridgeConfig, resolve_config_path(sc.track_bridge))
         veh_cfg = load(VehicleConfig, resolve_config_path(sc.vehicle))
@@ -123,21 +131,19 @@ class Simulation:
         self.dt = sc.dt_s
         span = tb_cfg.bridge.span
         # --- record and alignment (read first: bad input fails before any assembly)
-        record = load_record(sc.record)
-        if sc.direction == "bidirectional" and "vertical" not in record.components:
-            raise ConfigError(f"record {sc.record!r} has no vertical component: a bidirectional run needs one")
-        motion = process_record(record, sc.pga_lateral_gal * GAL if columns == "single" else GAL,
-                                ProcessingConfig(dt=self.dt))
-        if sc.direction == "lateral":
-            motion = motion.lateral_only()
-        arrival = {"onset": motion.arias_onset(0.05), "start": motion.record_start,
-                   "time": motion.record_start + sc.arrival_time_s}[sc.arrival] + sc.arrival_offset_s
-        start = arrival - sc.lead_in_s
-        if not 0 <= start < motion.duration:
-            raise ConfigError(f"scenario {sc.name}: the run would start at record time "
-                              f"{start - motion.record_start:.3f} s, outside the processed motion")
-        self.arrival_record_time_s = arrival - motion.record_start
-        self.motion = motion.from_time(start)
+        if members is not None and columns != "superposition":
+            raise ValueError('members are the ground motions of a superposition run: use columns="superposition"')
+        self.members = (sc,) if members is None else tuple(members)
+        if not self.members:
+            raise ValueError("members: give at least one scenario")
+        for m in self.members:
+            _check_member(sc, m)
+        aligned = [self._aligned_motion(m, columns) for m in self.members]
+        self.motions = tuple(a[0] for a in aligned)
+        self.motion = self.motions[0]
+        self.arrival_record_time_s = aligned[0][1]
+        self.arrival_record_times_s = tuple(a[1] for a in aligned)
+        record, motion, start = aligned[0][2], aligned[0][3], aligned[0][4]
         # --- train placement and run length
         length = self.train.length
         if sc.kind == "moving":
@@ -179,7 +185,9 @@ class Simulation:
             cache["inverse"] = StructureInverse(self.system, line, self.dt, (line.start, line.end))
             cache["inverse_dt"] = self.dt
         self.columns = columns
-        gravity = (1.0,) if columns == "single" else (1.0, 0.0, 0.0)
+        self.n_columns, self.layout = self._column_layout(columns)
+        gravity = np.zeros(self.n_columns)
+        gravity[0] = 1.0
         centres = head0 + self.train.car_offsets
         self.stepper = CoupledStepper(self.system, line, VehicleModel.from_car(self.car), centres, self.speed,
                                       self.dt, gravity=gravity, t_end=self.t_end, inverse=cache["inverse"])
@@ -187,22 +195,73 @@ class Simulation:
         self.force_filter = safety.ContactForceFilter(self.dt, sc.yq_filter_hz, V0[0], H0[0])
         self._on_span = np.array([on for _, _, on in self.system.ballast_nodes], dtype=bool)
         self.step_index = 0
+        self._ground = self._ground_table() if columns == "superposition" else None
+
+    def _aligned_motion(self, sc: ScenarioConfig, columns: str):
+        """The processed motion of ``sc`` from the run's start on (re-based to rest), the
+        arrival time in record time [s], the record, the unshifted motion and the start [s]."""
+        record = load_record(sc.record)
+        if sc.direction == "bidirectional" and "vertical" not in record.components:
+            raise ConfigError(f"record {sc.record!r} has no vertical component: a bidirectional run needs one")
+        motion = process_record(record, sc.pga_lateral_gal * GAL if columns == "single" else GAL,
+                                ProcessingConfig(dt=self.dt))
+        if sc.direction == "lateral":
+            motion = motion.lateral_only()
+        arrival = {"onset": motion.arias_onset(0.05), "start": motion.record_start,
+                   "time": motion.record_start + sc.arrival_time_s}[sc.arrival] + sc.arrival_offset_s
+        start = arrival - sc.lead_in_s
+        if not 0 <= start < motion.duration:
+            raise ConfigError(f"scenario {sc.name}: the run would start at record time "
+                              f"{start - motion.record_start:.3f} s, outside the processed motion "
+                              f"(record {sc.record!r}, arrival offset {sc.arrival_offset_s:g} s)")
+        return motion.from_time(start), arrival - motion.record_start, record, motion, start
+
+    def _column_layout(self, columns: str) -> tuple[int, list]:
+        """Number of state columns and, per member, its (lateral, vertical) columns (vertical
+        None when the member has no vertical motion)."""
+        if columns == "single":
+            return 1, [(0, None)]
+        if len(self.members) == 1:              # gravity, lateral, vertical (zero when lateral only)
+            return 3, [(1, 2)]
+        layout, k = [], 1
+        for m in self.members:
+            if m.direction == "bidirectional":
+                layout.append((k, k + 1))
+                k += 2
+            else:
+                layout.append((k, None))
+                k += 1
+        return k, layout
+
+    def _ground_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Superposition runs: the ground sample of every step in every column, (n + 1, 3, k)
+        each for acc, vel, disp: a member's lateral column carries its x and z components,
+        its vertical column its y component; column 0 (gravity) none."""
+        n, k = self.n_steps + 1, self.n_columns
+        table = np.zeros((3, n, 3, k))
+        for motion, (lat, ver) in zip(self.motions, self.layout):
+            m = min(n, motion.npts)
+            for q, series in enumerate((motion.acc, motion.vel, motion.disp)):
+                table[q, :m, 0, lat] = series[:m, 0]
+                table[q, :m, 2, lat] = series[:m, 2]
+                if ver is not None:
+                    table[q, :m, 1, ver] = series[:m, 1]
+        return table[0], table[1], table[2]
+
+    def member_columns(self, X: np.ndarray, member: int = 0) -> np.ndarray:
+        """Columns (gravity, lateral, vertical) of one member from an array (n, k, ...) of a
+        superposition run: (n, 3, ...), the vertical column zero when the member has none."""
+        lat, ver = self.layout[member]
+        out = np.zeros(X.shape[:1] + (3,) + X.shape[2:])
+        out[:, 0], out[:, 1] = X[:, 0], X[:, lat]
+        if ver is not None:
+            out[:, 2] = X[:, ver]
+        return out
 
     # ------------------------------------------------------------------ stepping
     def ground_sample(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(acc, vel, disp) of the ground at step i (time i * dt), engine frame [SI]."""
         return self.motion.sample(i)
-
-    def _ground_columns(self, acc, vel, disp):
-        if self.columns == "single":
-            return acc, vel, disp
-        out = []
-        for g in (acc, vel, disp):
-            cols = np.zeros((3, 3))
-            cols[0, 1], cols[2, 1] = g[0], g[2]            # lateral column: x and z
-            cols[1, 2] = g[1]                               # vertical column: y
-            out.append(cols)
-        return out
 
     def step(self, ground=None) -> StepResult:
         """Advance one step with ground sample ``ground = (acc, vel, disp)`` at the new time
@@ -216,8 +275,14 @@ class Simulation:
         if self.step_index >= self.n_steps:
             raise RuntimeError(f"the run has ended after {self.n_steps} steps")
         i = self.step_index + 1
+        if self._ground is not None:
+            if ground is not None:
+                raise ValueError("a superposition run steps with its members' own ground motions")
+            self.stepper.step(self._ground[0][i], self._ground[1][i], self._ground[2][i])
+            self.step_index = i
+            return self.ground_sample(i)
         acc, vel, disp = self.ground_sample(i) if ground is None else (np.asarray(g, dtype=float) for g in ground)
-        self.stepper.step(*self._ground_columns(acc, vel, disp))
+        self.stepper.step(acc, vel, disp)
         self.step_index = i
         return acc, vel, disp
 
@@ -331,15 +396,16 @@ class Simulation:
         }
 
     def run_superposition(self, progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For ``columns="superposition"``: contact forces of the three state columns over
-        the whole run: times (n,), V and H (n, 3, cars, 4, 2) [N] for gravity, the lateral
-        motion scaled to 1 gal and the vertical motion scaled by the same factor."""
+        """For ``columns="superposition"``: contact forces of the state columns over the
+        whole run: times (n,), V and H (n, k, cars, 4, 2) [N].  Column 0 is gravity; the
+        others are the members' lateral (and vertical) motions scaled to 1 gal lateral PGA
+        (:attr:`layout`; one member: k = 3, gravity, lateral, vertical)."""
         if self.columns != "superposition":
             raise RuntimeError('run_superposition needs Simulation(..., columns="superposition")')
         if self.step_index != 0:
             raise RuntimeError("run_superposition() starts from t = 0; this simulation has already been stepped")
         n = self.n_steps + 1
-        V = np.zeros((n, 3, self.scenario.cars, 4, 2))
+        V = np.zeros((n, self.n_columns, self.scenario.cars, 4, 2))
         H = np.zeros_like(V)
         V[0], H[0] = self.contact_forces()
         for i in range(1, n):
@@ -348,3 +414,18 @@ class Simulation:
             if progress is not None:
                 progress(i, n - 1)
         return np.arange(n) * self.dt, V, H
+
+
+#: scenario fields a member of a superposition run may change (its ground motion only)
+MEMBER_FIELDS = ("name", "record", "pga_lateral_gal", "direction", "arrival", "arrival_time_s", "arrival_offset_s")
+
+
+def _check_member(base: ScenarioConfig, member: ScenarioConfig) -> None:
+    """A member shares everything but its ground motion with the run's scenario."""
+    import dataclasses
+    a, b = dataclasses.asdict(base), dataclasses.asdict(member)
+    diff = sorted(k for k in a if k not in MEMBER_FIELDS and a[k] != b[k])
+    if diff:
+        raise ValueError(f"members of one superposition run may differ only in their ground motion "
+                         f"({', '.join(MEMBER_FIELDS[1:])}); member {member.name!r} (record {member.record!r}) "
+                         f"also changes {', '.join(diff)}")
