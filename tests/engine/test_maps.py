@@ -14,8 +14,8 @@ import pytest
 from vrbi_ros.engine import safety
 from vrbi_ros.engine.studies.map_cache import MapCache, fingerprint, run_key
 from vrbi_ros.engine.studies.maps import (
-    MapGrid, MapPlan, MapRun, allowable_speed, assemble_maps, envelope, map_grid, max_yq_rows, plan_map,
-    run_map_task,
+    MapBatch, MapGrid, MapPlan, MapRun, allowable_speed, assemble_maps, batch_runs, envelope, map_grid, max_yq_rows,
+    plan_map, run_map_batch, run_map_task,
 )
 from vrbi_ros.engine.studies.scenario import load_scenario
 from vrbi_ros.engine.studies.simulate import Simulation
@@ -97,6 +97,35 @@ def test_superposition_equals_brute_force(plan, results, record, direction):
             assert rows[j] == pytest.approx(brute, rel=1e-9, abs=1e-15), (record, direction, v, p)
 
 
+def test_batches_group_the_runs_of_one_speed(plan):
+    """One engine run per speed holds both records: gravity + tcu068 lateral and vertical +
+    elcentro lateral = 4 state columns; a column budget of 3 splits them, deterministically."""
+    batches = batch_runs(plan.runs)
+    assert [b.speed_kmh for b in batches] == list(SPEEDS)
+    assert [[r.record for r in b.runs] for b in batches] == [["elcentro", "tcu068"]] * 2
+    assert [b.columns for b in batches] == [4, 4]
+    small = batch_runs(plan.runs, max_columns=3)
+    assert [len(b.runs) for b in small] == [1, 1, 1, 1] and all(b.columns == 3 for b in small)
+    assert [b.key for b in batch_runs(list(reversed(plan.runs)))] == [b.key for b in batches]
+    with pytest.raises(ValueError, match="max_columns"):
+        batch_runs(plan.runs, max_columns=2)
+
+
+def test_one_engine_run_per_speed_equals_separate_runs(plan, results):
+    """Exact answer: the records' ground motions superpose (MODEL.md §6), so sharing one engine
+    run (one gravity column, a lateral column per record, tcu068's vertical column) gives each
+    run's max YQ at every PGA of both directions as its own run does, to 1e-9 relative."""
+    cache: dict = {}
+    for batch in batch_runs(plan.runs):
+        out = run_map_batch(batch, cache=cache)
+        assert [o["key"] for o in out] == [r.key for r in batch.runs]
+        for run, res in zip(batch.runs, out):
+            assert res["batch"]["runs"] == 2 and res["batch"]["columns"] == 4
+            assert res["steps"] == results[run.key]["steps"]
+            for d in run.directions:
+                np.testing.assert_allclose(res["max_yq"][d], results[run.key]["max_yq"][d], rtol=1e-9, atol=1e-15)
+
+
 def test_lateral_rows_do_not_depend_on_the_vertical_column(plan, results):
     """The bidirectional map of tcu068 differs from its lateral one (the vertical motion
     changes the wheel loads) while both come from the same run."""
@@ -133,6 +162,28 @@ def test_max_yq_rows_equals_max_yq_against_pga():
     Hj = np.zeros_like(H)
     got = max_yq_rows(Vj, Hj, [0.0, 39.0, 40.0, 80.0], False)
     np.testing.assert_array_equal(got, [0.0, 0.0, 2.0, 2.0])
+
+
+def test_max_yq_rows_pruning_is_exact():
+    """The block bounds only skip blocks that cannot hold the maximum: with smooth histories
+    (where most blocks are skipped) every block size gives bit for bit the result of block 1,
+    which evaluates every sample."""
+    rng = np.random.default_rng(7)
+    n, cars = 1000, 3
+    t = np.arange(n) * 0.005
+    V = np.zeros((n, 3, cars, 4, 2))
+    H = np.zeros_like(V)
+    V[:, 0] = 6.7e4 + 2e3 * np.sin(2 * np.pi * 2.0 * t)[:, None, None, None]
+    for c in (1, 2):
+        tt = t[:, None, None, None]
+        V[:, c] = 40.0 * np.sin(2 * np.pi * 1.1 * c * tt + rng.uniform(0, 6, (cars, 4, 2)))
+        H[:, c] = 60.0 * np.sin(2 * np.pi * 0.7 * c * tt + rng.uniform(0, 6, (cars, 4, 2)))
+    H[:, 0] = 20.0 * np.sin(2 * np.pi * 3.0 * t)[:, None, None, None]
+    pgas = np.arange(0.0, 81.0, 4.0)
+    for bid in (False, True):
+        ref = max_yq_rows(V, H, pgas, bid, block=1)
+        for block in (7, 64, 1000, 4096):
+            np.testing.assert_array_equal(max_yq_rows(V, H, pgas, bid, block=block), ref)
 
 
 # ------------------------------------------------------------------------- assembling a map

@@ -2,10 +2,12 @@
 
 For each record and direction: the train's maximum YQ over speed x lateral PGA, the three
 regions (safe / possible derailment / derailment) and the maximum allowable speed at each
-PGA (MODEL.md §8, study 3).  One superposition run per (record, speed, arrival offset)
-gives every PGA level of both directions (MODEL.md §6); the runs go to Dask (a local
-cluster, or ``--scheduler ADDRESS``), are cached in ``DIR/cache/`` as they finish (an
-interrupted map resumes), and the map is the envelope over ``--arrival-offsets``.
+PGA (MODEL.md §8, study 3).  Each run (record, speed, arrival offset) gives every PGA
+level of both directions by superposition (MODEL.md §6), and the runs of one speed share
+one engine run (their ground motions in separate state columns).  The engine runs go to
+Dask (a local cluster, or ``--scheduler ADDRESS``); every run is cached in ``DIR/cache/``
+as soon as its engine run finishes (an interrupted map resumes), and the map is the
+envelope over ``--arrival-offsets``.
 
 Outputs in ``--out DIR``: ``allowable_speed.csv`` (record, direction, pga_gal,
 max_allowable_speed_kmh; empty where no speed is safe), ``max_yq_<record>_<direction>.csv``
@@ -120,7 +122,7 @@ def _scenario(args):
 
 def run(args: argparse.Namespace) -> int:
     from vrbi_ros.engine.studies.map_cache import MapCache, fingerprint, run_key
-    from vrbi_ros.engine.studies.maps import assemble_maps, plan_map
+    from vrbi_ros.engine.studies.maps import assemble_maps, batch_runs, plan_map
 
     t0 = time.perf_counter()
     grid = _grid(args)
@@ -140,21 +142,29 @@ def run(args: argparse.Namespace) -> int:
             results[r.key] = hit
     n_cached = len(results)
     info = {"workers": 0, "scheduler": None}
+    # the batches follow from the plan alone (not from what is cached), so that a resumed map
+    # computes every run in the same engine run as an uninterrupted one: identical files
+    batches = [b for b in batch_runs(plan.runs) if any(r.key not in results for r in b.runs)]
     if todo:
-        progress = _Progress(todo, len(plan.runs), n_cached, args.quiet)
+        progress = _Progress(batches, len(plan.runs), n_cached, args.quiet)
 
-        def on_result(r, res):
-            cache.store(r, res)
-            results[r.key] = res
-            progress.done(r, res)
+        def on_result(batch, batch_results):
+            new = 0
+            for r, res in zip(batch.runs, batch_results):
+                if r.key not in results:                 # runs cached before keep their file
+                    cache.store(r, res)
+                    results[r.key] = res
+                    new += 1
+            progress.done(batch, batch_results, new)
 
         workers = args.workers or os.cpu_count() or 1
         if not args.quiet:
             where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{workers} local Dask workers"
-            print(f"vrbi map: {len(todo)} runs to compute ({n_cached} cached) on {where}", file=sys.stderr, flush=True)
+            print(f"vrbi map: {len(todo)} runs to compute ({n_cached} cached) in {len(batches)} engine runs "
+                  f"on {where}", file=sys.stderr, flush=True)
         previous = signal.signal(signal.SIGTERM, _interrupt) if threading.current_thread() is threading.main_thread() else None
         try:
-            info = _run_on_dask(todo, on_result, workers=None if args.scheduler else workers,
+            info = _run_on_dask(batches, on_result, workers=None if args.scheduler else workers,
                                 scheduler=args.scheduler, on_progress=progress.steps)
         finally:
             progress.close()
@@ -162,7 +172,8 @@ def run(args: argparse.Namespace) -> int:
                 signal.signal(signal.SIGTERM, previous)
     maps = assemble_maps(plan, results)
     outputs = _write_outputs(out, plan, maps, figures=not args.no_figures)
-    summary = _summary(plan, maps, outputs, n_cached, len(todo), info, results, time.perf_counter() - t0)
+    summary = _summary(plan, maps, outputs, n_cached, len(todo), len(batches) if todo else 0, info, results,
+                       time.perf_counter() - t0)
     if args.json:
         print_json(summary)
     else:
@@ -180,12 +191,12 @@ def _interrupt(signum, frame):
 
 
 class _Progress:
-    """Runs done and time left: a rich bar on a terminal, else one line per finished run on
-    stderr.  Measured in estimated engine steps (runs at low speed are long), moved within
-    runs by the workers' step events."""
+    """Runs done and time left: a rich bar on a terminal, else one line per finished engine
+    run on stderr.  Measured in estimated engine steps (runs at low speed are long), moved
+    within engine runs by the workers' step events."""
 
-    def __init__(self, todo, total_runs: int, cached: int, quiet: bool):
-        self.est = {r.key: max(1, r.estimated_steps) for r in todo}
+    def __init__(self, batches, total_runs: int, cached: int, quiet: bool):
+        self.est = {b.key: max(1, b.estimated_steps) for b in batches}
         self.total = sum(self.est.values())
         self.steps_done: dict[str, int] = {}
         self.runs, self.runs_total, self.cached = cached, total_runs, cached
@@ -216,18 +227,20 @@ class _Progress:
                 if self.bar is not None:
                     self.bar.update(self.task, completed=self._completed())
 
-    def done(self, run, result: dict) -> None:
+    def done(self, batch, results: list, new_runs: int) -> None:
         with self.lock:
-            self.steps_done[run.key] = self.est[run.key]
-            self.runs += 1
+            self.steps_done[batch.key] = self.est[batch.key]
+            self.runs += new_runs
             completed = self._completed()
             if self.bar is not None:
                 self.bar.update(self.task, completed=completed, runs=self._runs_text())
             elif not self.quiet:
                 elapsed = time.perf_counter() - self.t0
                 left = elapsed * (self.total - completed) / completed if completed else float("nan")
-                print(f"vrbi map: {self._runs_text()}: {run.record} {run.speed_kmh:g} km/h offset "
-                      f"{run.arrival_offset_s:+g} s ({result['steps']} steps, {result['wall_time_s']:.1f} s); "
+                what = ", ".join(f"{r.record} {r.arrival_offset_s:+g} s" for r in batch.runs)
+                info = results[0]["batch"]
+                print(f"vrbi map: {self._runs_text()}: {batch.speed_kmh:g} km/h [{what}] ({results[0]['steps']} steps, "
+                      f"{info['columns']} columns, {info['wall_time_s']:.1f} s); "
                       f"elapsed {_hms(elapsed)}, about {_hms(left)} left", file=sys.stderr, flush=True)
 
     def close(self) -> None:
@@ -295,7 +308,7 @@ def _allowable_at(m, pga: float):
     return float(s) if np.isfinite(s) else None
 
 
-def _summary(plan, maps, outputs, n_cached, n_computed, info, results, wall) -> dict:
+def _summary(plan, maps, outputs, n_cached, n_computed, n_engine_runs, info, results, wall) -> dict:
     g = plan.grid
     levels = sorted({*[p for p in CODE_LEVELS_GAL if any(np.isclose(p, g.pga_gal))], g.pga_gal[-1]})
     computed = [results[r.key] for r in plan.runs]
@@ -311,7 +324,9 @@ def _summary(plan, maps, outputs, n_cached, n_computed, info, results, wall) -> 
         "runs": len(plan.runs),
         "runs_cached": n_cached,
         "runs_computed": n_computed,
-        "steps": int(sum(r["steps"] for r in computed)),
+        "engine_runs_computed": n_engine_runs,
+        # engine steps and times of the map's runs (a run's share of its engine run)
+        "steps": int(round(sum(r["steps"] / r.get("batch", {}).get("runs", 1) for r in computed))),
         "run_wall_time_s": float(sum(r["wall_time_s"] for r in computed)),
         "run_cpu_time_s": float(sum(r.get("cpu_time_s", float("nan")) for r in computed)),
         "workers": info["workers"],
@@ -328,6 +343,7 @@ def _print_summary(s: dict) -> None:
     print(f"vrbi map: {s['scenario']} ({s['cars']} car{'s' if s['cars'] > 1 else ''}), {len(s['speeds_kmh'])} speeds x {len(s['pga_gal'])} PGA "
           f"levels x {len(s['arrival_offsets_s'])} arrival offset(s); {s['runs']} runs "
           f"({s['runs_cached']} cached, {s['runs_computed']} computed"
+          + (f" in {s['engine_runs_computed']} engine runs" if s["runs_computed"] else "")
           + (f" on {s['workers']} worker{'s' if s['workers'] != 1 else ''}" if s["runs_computed"] else "") + f") in {s['wall_time_s']:.1f} s")
     levels = list(s["maps"][0]["allowable_speed_kmh"]) if s["maps"] else []
     print(f"  {'record':<12} {'direction':<14} {'max YQ':>8}  " + "  ".join(f"v_allow({p} gal)" for p in levels))

@@ -1,12 +1,13 @@
-"""The Dask layer of the safety maps: the runs of a map as tasks on a Dask cluster.
+"""The Dask layer of the safety maps: the engine runs of a map as tasks on a Dask cluster.
 
 By default a local cluster of ``workers`` processes with one thread each (the engine is
 single-threaded numpy; Dask's workers set OMP/MKL/OpenBLAS threads to 1); with
 ``scheduler`` the tasks go to an existing cluster (``Client(address)``; its workers need
-vrbi_ros installed).  One task per run, longest runs first (Dask priority = estimated
-steps); results are collected as they complete and handed to ``on_result`` in the
-caller's thread (which caches them at once), so the order of completion never matters:
-every run is computed on its own by the same code, and the caller sorts before writing.
+vrbi_ros installed).  One task per engine run (:class:`~.maps.MapBatch`: the runs of one
+speed), longest first (Dask priority = estimated steps); results are collected as they
+complete and handed to ``on_result`` in the caller's thread (which caches them at once),
+so the order of completion never matters: every batch is computed on its own by the same
+code, and the caller sorts before writing.
 
 Each worker process (thread, on a multi-threaded worker) keeps one Simulation cache, so the
 track-bridge system and its structure inverse (about 2-5 s and 150 MB for a 15-car map)
@@ -20,17 +21,18 @@ import logging
 import threading
 import uuid
 
-from .maps import MapRun, run_map_task
+from .maps import MapBatch, run_map_batch
 
 _local = threading.local()
 PROGRESS_EVERY = 200        # [steps] between progress events of a running task
 
 
-def run_on_dask(runs: list[MapRun], on_result, *, workers: int | None = None, scheduler: str | None = None,
+def run_on_dask(batches: list[MapBatch], on_result, *, workers: int | None = None, scheduler: str | None = None,
                 on_progress=None) -> dict:
-    """Run ``runs`` on Dask; ``on_result(run, result)`` for each as it completes.
+    """Run ``batches`` on Dask; ``on_result(batch, results)`` for each as it completes
+    (``results``: one dict per run of the batch, :func:`~.maps.run_map_batch`).
 
-    ``on_progress(run_key, steps_done)`` is called (from the client's event thread) as
+    ``on_progress(batch_key, steps_done)`` is called (from the client's event thread) as
     workers advance.  Returns ``{"workers": n, "scheduler": address}``.  On an exception
     (a task's error, KeyboardInterrupt) the remaining tasks are cancelled and the
     cluster is closed before it propagates.
@@ -51,11 +53,11 @@ def run_on_dask(runs: list[MapRun], on_result, *, workers: int | None = None, sc
             client.subscribe_topic(topic, lambda event: on_progress(*event[1]))
         info = {"workers": len(client.scheduler_info()["workers"]), "scheduler": client.scheduler.address}
         by_future = {}
-        for run in sorted(runs, key=lambda r: (-r.estimated_steps, r.sort_key())):
-            fut = client.submit(_task, run, topic if on_progress is not None else None,
-                                key=f"vrbi-map-run-{run.key}", priority=run.estimated_steps, pure=False)
+        for batch in sorted(batches, key=lambda b: (-b.estimated_steps, b.sort_key())):
+            fut = client.submit(_task, batch, topic if on_progress is not None else None,
+                                key=f"vrbi-map-batch-{batch.key}", priority=batch.estimated_steps, pure=False)
             futures.append(fut)
-            by_future[fut.key] = run
+            by_future[fut.key] = batch
         for fut in as_completed(futures):
             on_result(by_future[fut.key], fut.result())
         return info
@@ -72,8 +74,8 @@ def run_on_dask(runs: list[MapRun], on_result, *, workers: int | None = None, sc
             cluster.close()
 
 
-def _task(run: MapRun, topic: str | None) -> dict:
-    """Runs on a worker: :func:`run_map_task` with this worker thread's cache."""
+def _task(batch: MapBatch, topic: str | None) -> list[dict]:
+    """Runs on a worker: :func:`run_map_batch` with this worker thread's cache."""
     cache = getattr(_local, "cache", None)
     if cache is None:
         cache = _local.cache = {}
@@ -84,5 +86,5 @@ def _task(run: MapRun, topic: str | None) -> dict:
 
         def progress(i, n):
             if i % PROGRESS_EVERY == 0 or i == n:
-                worker.log_event(topic, [run.key, int(i)])
-    return run_map_task(run, cache=cache, progress=progress)
+                worker.log_event(topic, [batch.key, int(i)])
+    return run_map_batch(batch, cache=cache, progress=progress)

@@ -1,9 +1,9 @@
 """Safety maps: the train's maximum YQ over speed x lateral PGA (MODEL.md §8, study 3).
 
-A map is built from one engine run per (record, speed, arrival offset).  The model is
-linear (MODEL.md §6), so a run with three state columns (gravity, lateral motion at 1 gal,
-vertical motion scaled by the same factor) gives the contact forces at every PGA level p
-of both directions:
+A map is made of runs, one per (record, speed, arrival offset): :class:`MapRun`, the unit
+of the cache and of the results.  The model is linear (MODEL.md §6), so the state columns
+gravity, lateral motion at 1 gal and vertical motion scaled by the same factor give the
+contact forces at every PGA level p of both directions:
 
     lateral        F(p) = F_gravity + p F_lateral
     bidirectional  F(p) = F_gravity + p (F_lateral + F_vertical)
@@ -12,8 +12,17 @@ and a cell's value is the train index (max YQ over every wheelset and time) of F
 the 20 Hz safety filter (linear too, so it is applied to the columns).  Records without a
 vertical component give the lateral direction only.
 
+Linearity goes further: the train, its speed and the mesh do not depend on the record or
+the arrival offset, only the ground motion does.  So the runs of one speed share one
+engine run (:class:`MapBatch`): one gravity column and, for each run, its lateral column
+and, if it has one, its vertical column (``Simulation(..., members=...)``).  The
+structure's factorisation, the interface matrix of the moving contacts and the vehicle
+states are computed once per step for all of them; the tests show that this equals
+separate runs to round-off.
+
 This module is pure (no Dask, no files): the grid and its validation, the plan of runs
-(:func:`plan_map`), the task a worker runs (:func:`run_map_task`), the envelope over the
+(:func:`plan_map`), their batches (:func:`batch_runs`), the task a worker runs
+(:func:`run_map_batch`), the envelope over the
 arrival offsets with the governing offset of every cell and the maximum allowable speed
 (:func:`assemble_maps`, :func:`allowable_speed`).  Caching is in :mod:`.map_cache`, the
 Dask layer in :mod:`.distributed`.
@@ -200,17 +209,14 @@ def plan_map(base: ScenarioConfig, grid: MapGrid, *, key=None, names: dict | Non
 
     r0, o0 = grid.records[0], grid.arrival_offsets_s[0]
     v_lo, v_hi = grid.speeds_kmh[0], grid.speeds_kmh[-1]
-    cache_lo: dict = {}
     ends = {}
-    for v, cache in ((v_lo, cache_lo), (v_hi, {})):
-        sim = _checked_sim(Simulation, scenario(r0, v, o0), n, cache=cache)
+    for v in (v_lo, v_hi):
+        # at the lowest speed, every (record, offset) as a member: each must fit its record
+        members = [scenario(r, v, o) for r in grid.records for o in grid.arrival_offsets_s] if v == v_lo else None
+        sim = _checked_sim(Simulation, scenario(r0, v, o0), n, members=members)
         x = sim.system.x["A"]
         ends[v] = (float(-x[0]), float(x[-1] - sim.tb_cfg.bridge.span), sim.n_steps)
     track_a = (max(e[0] for e in ends.values()), max(e[1] for e in ends.values()))
-    for r in grid.records:                      # record x offset: shares the mesh of cache_lo
-        for o in grid.arrival_offsets_s:
-            if (r, o) != (r0, o0):
-                _checked_sim(Simulation, scenario(r, v_lo, o), n, cache=cache_lo)
     steps = _steps_model(v_lo, ends[v_lo][2], v_hi, ends[v_hi][2])
     directions = {r: ("lateral", "bidirectional") if has_vertical[r] else ("lateral",) for r in grid.records}
     runs = []
@@ -229,8 +235,7 @@ def _checked_sim(Simulation, sc, n, **kw):
     except ConfigError as exc:
         msg = str(exc)
         if "outside the processed motion" in msg:
-            raise ValueError(f"{n['arrival_offsets_s']}: offset {sc.arrival_offset_s:g} s with record "
-                             f"{sc.record!r}: {msg}") from None
+            raise ValueError(f"{n['arrival_offsets_s']}: {msg}") from None
         if "beyond the modelled track" in msg:
             raise ValueError(f"{n['speeds_kmh']}: {msg}") from None
         raise
@@ -248,57 +253,159 @@ def _steps_model(v1, n1, v2, n2):
 
 # ---------------------------------------------------------------------------------- one run
 
-def run_map_task(run: MapRun, *, cache: dict | None = None, progress=None) -> dict:
-    """The worker's task: one superposition run and the train's max YQ at every PGA level
-    of every direction the run gives.
+#: most state columns in one engine run: memory for the force histories grows with them
+#: (two (steps, columns, cars, 4, 2) arrays: 0.3 GB at 20 km/h, 15 cars and 12 columns)
+MAX_BATCH_COLUMNS = 12
 
-    Returns a JSON-ready dict: ``record``, ``speed_kmh``, ``arrival_offset_s``, ``pga_gal``,
-    ``max_yq`` (direction -> list over PGA), ``steps``, ``wall_time_s``, ``cpu_time_s`` (of this
-    process: less than the wall time when the machine is shared), ``key``.
-    ``cache`` is the Simulation cache of this worker (system and structure inverse).
+
+def run_columns(run: MapRun) -> int:
+    """State columns a run adds to a batch: lateral, and vertical if it is run bidirectionally."""
+    return 2 if run.scenario.direction == "bidirectional" else 1
+
+
+@dataclass(frozen=True)
+class MapBatch:
+    """One engine run of a map: runs of one speed (records x arrival offsets) that share the
+    train, the mesh and the time step, each with its own ground-motion columns."""
+
+    runs: tuple[MapRun, ...]
+
+    @property
+    def key(self) -> str:
+        import hashlib
+        return hashlib.sha256("|".join(r.key for r in self.runs).encode()).hexdigest()[:32]
+
+    @property
+    def speed_kmh(self) -> float:
+        return self.runs[0].speed_kmh
+
+    @property
+    def estimated_steps(self) -> int:
+        return self.runs[0].estimated_steps
+
+    @property
+    def columns(self) -> int:
+        """State columns of the engine run (gravity + the runs' columns; 3 for a single run)."""
+        return 3 if len(self.runs) == 1 else 1 + sum(run_columns(r) for r in self.runs)
+
+    def sort_key(self) -> tuple:
+        return self.runs[0].sort_key()
+
+
+def batch_runs(runs, max_columns: int = MAX_BATCH_COLUMNS) -> list[MapBatch]:
+    """Group runs into engine runs: those of one speed (and mesh and PGA grid) together, in
+    their sorted order, at most ``max_columns`` state columns each.  Deterministic: the same
+    runs always give the same batches."""
+    if max_columns < 3:
+        raise ValueError(f"max_columns must be >= 3 (gravity, lateral, vertical), got {max_columns}")
+    groups: dict[tuple, list[MapRun]] = {}
+    for r in sorted(runs, key=MapRun.sort_key):
+        groups.setdefault((r.speed_kmh, r.track_a, r.pga_gal, r.estimated_steps), []).append(r)
+    out = []
+    for group in groups.values():
+        chunk, cols = [], 1
+        for r in group:
+            if chunk and cols + run_columns(r) > max_columns:
+                out.append(MapBatch(tuple(chunk)))
+                chunk, cols = [], 1
+            chunk.append(r)
+            cols += run_columns(r)
+        out.append(MapBatch(tuple(chunk)))
+    return sorted(out, key=MapBatch.sort_key)
+
+
+def run_map_batch(batch: MapBatch, *, cache: dict | None = None, progress=None) -> list[dict]:
+    """The worker's task: one engine run for the runs of ``batch`` and, for each run, the
+    train's max YQ at every PGA level of every direction it gives.
+
+    Returns one JSON-ready dict per run (in the batch's order): ``record``, ``speed_kmh``,
+    ``arrival_offset_s``, ``pga_gal``, ``max_yq`` (direction -> list over PGA), ``steps``
+    (of the engine run), ``wall_time_s`` and ``cpu_time_s`` (this run's share of the engine
+    run: its time divided by the number of runs in it; CPU time of this process, less than
+    the wall time when the machine is shared), ``batch`` (runs, columns, wall and CPU time
+    of the whole engine run), ``key``.  ``cache`` is the Simulation cache of this worker
+    (system and structure inverse).
     """
     from .simulate import Simulation
 
     t0, c0 = _time.perf_counter(), _time.process_time()
-    sim = Simulation(run.scenario, columns="superposition", track_a=run.track_a, cache=cache)
+    runs = batch.runs
+    sim = Simulation(runs[0].scenario, columns="superposition", track_a=runs[0].track_a, cache=cache,
+                     members=[r.scenario for r in runs] if len(runs) > 1 else None)
     _, V, H = sim.run_superposition(progress=progress)
-    V, H = filter_columns(V, H, sim.dt, run.scenario.yq_filter_hz)
-    rows = {d: max_yq_rows(V, H, run.pga_gal, d == "bidirectional").tolist() for d in run.directions}
-    return {"key": run.key, "record": run.record, "speed_kmh": run.speed_kmh,
-            "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), "max_yq": rows,
-            "steps": int(sim.n_steps), "wall_time_s": _time.perf_counter() - t0,
-            "cpu_time_s": _time.process_time() - c0}
+    V, H = filter_columns(V, H, sim.dt, runs[0].scenario.yq_filter_hz)
+    rows = []
+    for j, run in enumerate(runs):
+        Vj, Hj = sim.member_columns(V, j), sim.member_columns(H, j)
+        rows.append({d: max_yq_rows(Vj, Hj, run.pga_gal, d == "bidirectional").tolist() for d in run.directions})
+    wall, cpu = _time.perf_counter() - t0, _time.process_time() - c0
+    info = {"runs": len(runs), "columns": sim.n_columns, "wall_time_s": wall, "cpu_time_s": cpu}
+    return [{"key": run.key, "record": run.record, "speed_kmh": run.speed_kmh,
+             "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), "max_yq": r,
+             "steps": int(sim.n_steps), "wall_time_s": wall / len(runs), "cpu_time_s": cpu / len(runs),
+             "batch": info}
+            for run, r in zip(runs, rows)]
 
 
-def max_yq_rows(V: np.ndarray, H: np.ndarray, pga_gal, bidirectional: bool) -> np.ndarray:
+def run_map_task(run: MapRun, *, cache: dict | None = None, progress=None) -> dict:
+    """One run on its own (a batch of one): what :func:`run_map_batch` gives for it."""
+    return run_map_batch(MapBatch((run,)), cache=cache, progress=progress)[0]
+
+
+def max_yq_rows(V: np.ndarray, H: np.ndarray, pga_gal, bidirectional: bool, *, block: int = 64) -> np.ndarray:
     """Train index at each lateral PGA [gal] from filtered force columns (n, 3, cars, 4, 2).
 
     The same numbers as :func:`.superposition.max_yq_against_pga` (to rounding: the columns
-    are summed in another order), about ten times faster: the columns are combined in place,
-    and :func:`~vrbi_ros.engine.safety.wheelset_yq` (with its V <= 0 rule: YQ 2.0) is called
-    only at the levels where some wheel unloads; elsewhere YQ = |H_L|/V_L + |H_R|/V_R.
+    are summed in another order), much faster.  The samples are cut into blocks of
+    ``block`` steps per wheelset; over a block, at PGA p >= 0,
+
+        |H_g + p H_d| <= max|H_g| + p max|H_d|,   V_g + p V_d >= min V_g - p max|V_d|
+
+    bound each wheel's |H|/V from above.  The exact YQ is evaluated only in the blocks whose
+    bound reaches the largest YQ found so far (first in the block of the highest bound), so
+    the result is the exact maximum over all samples.  Exact values use YQ = |H_L|/V_L +
+    |H_R|/V_R, and :func:`~vrbi_ros.engine.safety.wheelset_yq` (its V <= 0 rule: YQ 2.0)
+    where a wheel may unload (a bound with V <= 0 is infinite, so such blocks are always
+    evaluated).
     """
-    V0 = np.ascontiguousarray(V[:, 0]).reshape(-1, 2)
-    H0 = np.ascontiguousarray(H[:, 0]).reshape(-1, 2)
-    Vd = (V[:, 1] + V[:, 2]) if bidirectional else V[:, 1]       # MODEL.md §6: F(p) = F_g + p F_d
-    Hd = (H[:, 1] + H[:, 2]) if bidirectional else H[:, 1]
-    Vd = np.ascontiguousarray(Vd).reshape(-1, 2)
-    Hd = np.ascontiguousarray(Hd).reshape(-1, 2)
+    n = V.shape[0]
+    m = -(-n // block)                                                  # blocks
+    pad = m * block - n
+
+    def cells(X):                                                       # (n, ..., 2) -> (cells, block, 2)
+        X = np.ascontiguousarray(X).reshape(n, -1, 2)
+        if pad:
+            X = np.concatenate([X, np.repeat(X[-1:], pad, axis=0)])     # repeating a sample keeps the bounds
+        return X.reshape(m, block, -1, 2).transpose(0, 2, 1, 3).reshape(-1, block, 2)
+
+    V0, H0 = cells(V[:, 0]), cells(H[:, 0])
+    Vd = cells((V[:, 1] + V[:, 2]) if bidirectional else V[:, 1])       # MODEL.md §6: F(p) = F_g + p F_d
+    Hd = cells((H[:, 1] + H[:, 2]) if bidirectional else H[:, 1])
+    h0, hd = np.abs(H0).max(axis=1), np.abs(Hd).max(axis=1)             # (cells, 2)
+    v0, vd = V0.min(axis=1), np.abs(Vd).max(axis=1)
     pgas = np.atleast_1d(np.asarray(pga_gal, dtype=float))
     out = np.empty(pgas.size)
-    Vp, Hp = np.empty_like(V0), np.empty_like(H0)
     for i, p in enumerate(pgas):
-        np.multiply(Vd, p, out=Vp)
-        Vp += V0
-        np.multiply(Hd, p, out=Hp)
-        Hp += H0
-        if np.any(Vp <= 0.0):
-            out[i] = float(safety.wheelset_yq(Vp, Hp).yq.max())
-            continue
-        np.abs(Hp, out=Hp)
-        Hp /= Vp
-        out[i] = float((Hp[:, 0] + Hp[:, 1]).max())              # Yang & Wu (2002) §6.2
+        den = v0 - p * vd
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = np.where(den > 0.0, (h0 + p * hd) / np.where(den > 0.0, den, 1.0), np.inf).sum(axis=1)
+        best = _exact_max_yq(V0, H0, Vd, Hd, p, np.array([int(np.argmax(bound))]))
+        rest = np.flatnonzero(bound >= best)
+        out[i] = max(best, _exact_max_yq(V0, H0, Vd, Hd, p, rest)) if rest.size else best
     return out
+
+
+def _exact_max_yq(V0, H0, Vd, Hd, p: float, idx: np.ndarray) -> float:
+    """Max YQ over the samples of cells ``idx`` at PGA p (the rule of max_yq_rows)."""
+    Vp = Vd[idx] * p
+    Vp += V0[idx]
+    Hp = Hd[idx] * p
+    Hp += H0[idx]
+    if np.any(Vp <= 0.0):
+        return float(safety.wheelset_yq(Vp, Hp).yq.max())
+    np.abs(Hp, out=Hp)
+    Hp /= Vp
+    return float((Hp[..., 0] + Hp[..., 1]).max())                     # Yang & Wu (2002) §6.2
 
 
 # ---------------------------------------------------------------------------------- the maps

@@ -24,10 +24,16 @@ def combine(V: np.ndarray, H: np.ndarray, pga_gal: float, bidirectional: bool) -
 
 def filter_columns(V: np.ndarray, H: np.ndarray, dt: float, cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """The safety filter (:class:`~vrbi_ros.engine.safety.ContactForceFilter`) applied to
-    each column (n, 3, ...): linear, so filtering the columns then combining them equals
-    filtering the combined forces."""
+    each column (n, k, ...) of whole histories from their first sample: linear, so filtering
+    the columns then combining them equals filtering the combined forces.  The same
+    arithmetic as ``ContactForceFilter.batch`` from rest (scipy's sosfilt from a zero
+    state), without the copies its initial-state path makes."""
+    from scipy import signal
+
     f = safety.ContactForceFilter(dt, cutoff_hz, V[0], H[0])
-    return f.batch(V, H)
+    if not f.enabled:
+        return np.asarray(V, dtype=float), np.asarray(H, dtype=float)
+    return (signal.sosfilt(f.sos, V - f.V0, axis=0) + f.V0, signal.sosfilt(f.sos, H - f.H0, axis=0) + f.H0)
 
 
 def max_yq_against_pga(V: np.ndarray, H: np.ndarray, pga_gal, bidirectional: bool) -> np.ndarray:
