@@ -1,17 +1,18 @@
 """Benchmark: the safety map of issue 5 (`vrbi map`), and the per-run costs behind it.
 
-    .venv/bin/python benchmarks/bench_map.py                      # the full map, ~40 min on 2 cores
-    .venv/bin/python benchmarks/bench_map.py --per-run            # per-run costs only, ~5 min
+    .venv/bin/python benchmarks/bench_map.py                      # per-run costs, then the full map
+    .venv/bin/python benchmarks/bench_map.py --per-run            # per-run costs only, ~3 min
     .venv/bin/python benchmarks/bench_map.py --speeds 100:300:100 # a subset of the map
 
 Two parts:
 
-1. ``--per-run`` (also run before the map unless ``--no-per-run``): one superposition run
-   (three state columns, 15 cars, TCU068 lateral + vertical, the map's mesh) at 20, 100,
-   200 and 300 km/h, timed in this process (single-thread BLAS), and one single-column run
-   (one PGA level, what brute force would do per cell) at 200 km/h.  From these: the
-   engine cost per step, the post-processing cost (filter and max YQ at 81 PGA levels of both
-   directions) and what brute force (one run per cell) would cost for the full map.
+1. ``--per-run`` (also run before the map unless ``--no-per-run``): the map's engine run
+   (one per speed: every record's ground motion in its own state columns, 15 cars, the
+   map's mesh) at 20, 100, 200 and 300 km/h, timed in this process (single-thread BLAS),
+   and one single-column run (one PGA level, what brute force would do per cell) at
+   200 km/h.  From these: the engine cost per step, the post-processing cost (filter and
+   max YQ at 81 PGA levels of every map) and what brute force (one run per cell) would
+   cost for the full map.
 2. The map: ``vrbi map --records elcentro,northridge,tcu068,tap012 --speeds 20:300:5 --pga
    0:80:1 --workers 2 --out DIR --json`` from an empty cache, wall time measured around it.
 
@@ -52,38 +53,35 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def per_run(speeds, pgas) -> dict:
-    from vrbi_ros.engine.studies.maps import map_grid, max_yq_rows, plan_map
+def per_run(records, speeds, pgas) -> dict:
+    from vrbi_ros.engine.studies.maps import batch_runs, map_grid, plan_map, run_map_batch
     from vrbi_ros.engine.studies.scenario import load_scenario
     from vrbi_ros.engine.studies.simulate import Simulation
-    from vrbi_ros.engine.studies.superposition import filter_columns
 
     base = load_scenario("moving_train")
-    plan = plan_map(base, map_grid(["tcu068"], speeds, pgas))
+    plan = plan_map(base, map_grid(records, speeds, pgas))
+    batches = {b.speed_kmh: b for b in batch_runs(plan.runs)}
     track_a = plan.track_a
     cache: dict = {}
-    out = {"track_a_m": list(track_a), "superposition": []}
+    out = {"track_a_m": list(track_a), "engine_runs": []}
     t0 = time.perf_counter()
-    Simulation(base.with_overrides(record="tcu068", direction="bidirectional", speed_kmh=200.0),
-               columns="superposition", track_a=track_a, cache=cache)
+    Simulation(plan.runs[0].scenario, columns="superposition", track_a=track_a, cache=cache)
     out["setup_s"] = time.perf_counter() - t0          # system + structure inverse, once per worker
-    for v in (300.0, 200.0, 100.0, 20.0):
-        sc = base.with_overrides(record="tcu068", direction="bidirectional", speed_kmh=v)
-        t0 = time.perf_counter()
-        sim = Simulation(sc, columns="superposition", track_a=track_a, cache=cache)
-        t1 = time.perf_counter()
-        _, V, H = sim.run_superposition()
-        t2 = time.perf_counter()
-        Vf, Hf = filter_columns(V, H, sim.dt, sc.yq_filter_hz)
-        for bid in (False, True):
-            max_yq_rows(Vf, Hf, pgas, bid)
-        t3 = time.perf_counter()
-        out["superposition"].append({"speed_kmh": v, "steps": sim.n_steps, "build_s": t1 - t0, "run_s": t2 - t1,
-                                     "ms_per_step": 1e3 * (t2 - t1) / sim.n_steps, "post_s": t3 - t2,
-                                     "post_ms_per_step": 1e3 * (t3 - t2) / sim.n_steps})
-        print(f"  superposition {v:5.0f} km/h: {sim.n_steps:6d} steps, run {t2 - t1:7.2f} s "
-              f"({1e3 * (t2 - t1) / sim.n_steps:.2f} ms/step), post {t3 - t2:5.2f} s", flush=True)
-    sc = base.with_overrides(record="tcu068", direction="bidirectional", speed_kmh=200.0, pga_lateral_gal=80.0)
+    picks = sorted({speeds[-1], speeds[int(np.argmin(np.abs(speeds - 200.0)))],
+                    speeds[int(np.argmin(np.abs(speeds - 100.0)))], speeds[0]}, reverse=True)
+    for v in picks:
+        batch = batches[float(v)]
+        info = run_map_batch(batch, cache=cache)[0]
+        b = info["batch"]
+        steps = info["steps"]
+        out["engine_runs"].append({"speed_kmh": float(v), "steps": steps, "runs": b["runs"], "columns": b["columns"],
+                                   "build_s": b["build_s"], "steps_s": b["steps_s"], "post_s": b["post_s"],
+                                   "ms_per_step": 1e3 * b["steps_s"] / steps,
+                                   "post_ms_per_step": 1e3 * b["post_s"] / steps})
+        print(f"  engine run {v:5.0f} km/h ({b['runs']} runs, {b['columns']} columns): {steps:6d} steps, "
+              f"{b['steps_s']:7.2f} s ({1e3 * b['steps_s'] / steps:.2f} ms/step), post {b['post_s']:5.2f} s "
+              f"({1e3 * b['post_s'] / steps:.3f} ms/step), build {b['build_s']:.2f} s", flush=True)
+    sc = plan.runs[0].scenario.with_overrides(speed_kmh=200.0, pga_lateral_gal=80.0)
     sim = Simulation(sc, track_a=track_a, cache=cache)
     t0 = time.perf_counter()
     sim.run()
@@ -92,9 +90,9 @@ def per_run(speeds, pgas) -> dict:
                      "ms_per_step": 1e3 * (t1 - t0) / sim.n_steps}
     print(f"  single column   200 km/h: {sim.n_steps:6d} steps, run {t1 - t0:7.2f} s "
           f"({1e3 * (t1 - t0) / sim.n_steps:.2f} ms/step)", flush=True)
-    # steps of every run of the map (n(v) = a / v + b is exact up to rounding for a moving train)
-    steps = {float(r.speed_kmh): r.estimated_steps for r in plan.runs}
-    out["map_steps_per_record"] = int(sum(steps.values()))
+    # steps of one run per speed (n(v) = a / v + b is exact up to rounding for a moving train)
+    out["map_steps_per_record"] = int(sum(b.estimated_steps for b in batches.values()))
+    out["engine_runs_in_map"] = len(batches)
     return out
 
 
@@ -136,8 +134,8 @@ def main() -> int:
               "python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__,
               "loadavg_start": os.getloadavg(), "records": args.records, "speeds": args.speeds, "pga": args.pga, "workers": args.workers}
     if not args.no_per_run:
-        print("per-run costs (15 cars, TCU068 lateral + vertical, this process):", flush=True)
-        report["per_run"] = pr = per_run(speeds, pgas)
+        print("per-run costs (15 cars, the map's engine runs at four speeds, this process):", flush=True)
+        report["per_run"] = pr = per_run([r.strip() for r in args.records.split(",") if r.strip()], speeds, pgas)
         cells = n_rec * 2 * speeds.size * pgas.size
         steps_per_cell = pr["map_steps_per_record"] / speeds.size
         brute = cells * steps_per_cell * pr["single"]["ms_per_step"] / 1e3
@@ -155,9 +153,11 @@ def main() -> int:
         finally:
             if tmp:
                 shutil.rmtree(tmp, ignore_errors=True)
-        report["map"] = {k: s.get(k) for k in ("command", "measured_wall_time_s", "wall_time_s", "runs", "steps",
+        report["map"] = {k: s.get(k) for k in ("command", "measured_wall_time_s", "wall_time_s", "runs",
+                                               "engine_runs_computed", "steps",
                                            "run_wall_time_s", "run_cpu_time_s", "workers", "maps", "skipped")}
-        print(f"  {s['runs']} runs, {s['steps']} steps, wall {s['measured_wall_time_s']:.0f} s "
+        print(f"  {s['runs']} runs in {s['engine_runs_computed']} engine runs, {s['steps']} steps, "
+              f"wall {s['measured_wall_time_s']:.0f} s "
               f"(sum of run times {s['run_wall_time_s']:.0f} s on {s['workers']} workers)")
         print(f"  {'record':<12} {'direction':<14} {'max YQ':>8}  allowable speed [km/h] at PGA [gal]")
         for m in s["maps"]:

@@ -323,7 +323,8 @@ def run_map_batch(batch: MapBatch, *, cache: dict | None = None, progress=None) 
     (of the engine run), ``wall_time_s`` and ``cpu_time_s`` (this run's share of the engine
     run: its time divided by the number of runs in it; CPU time of this process, less than
     the wall time when the machine is shared), ``batch`` (runs, columns, wall and CPU time
-    of the whole engine run), ``key``.  ``cache`` is the Simulation cache of this worker
+    of the whole engine run, and its wall time split into ``build_s`` (set-up), ``steps_s``
+    (the engine steps) and ``post_s`` (filter and max YQ)), ``key``.  ``cache`` is the Simulation cache of this worker
     (system and structure inverse).
     """
     from .simulate import Simulation
@@ -332,14 +333,17 @@ def run_map_batch(batch: MapBatch, *, cache: dict | None = None, progress=None) 
     runs = batch.runs
     sim = Simulation(runs[0].scenario, columns="superposition", track_a=runs[0].track_a, cache=cache,
                      members=[r.scenario for r in runs] if len(runs) > 1 else None)
+    t1 = _time.perf_counter()
     _, V, H = sim.run_superposition(progress=progress)
+    t2 = _time.perf_counter()
     V, H = filter_columns(V, H, sim.dt, runs[0].scenario.yq_filter_hz)
     rows = []
     for j, run in enumerate(runs):
         Vj, Hj = sim.member_columns(V, j), sim.member_columns(H, j)
         rows.append({d: max_yq_rows(Vj, Hj, run.pga_gal, d == "bidirectional").tolist() for d in run.directions})
     wall, cpu = _time.perf_counter() - t0, _time.process_time() - c0
-    info = {"runs": len(runs), "columns": sim.n_columns, "wall_time_s": wall, "cpu_time_s": cpu}
+    info = {"runs": len(runs), "columns": sim.n_columns, "wall_time_s": wall, "cpu_time_s": cpu,
+            "build_s": t1 - t0, "steps_s": t2 - t1, "post_s": _time.perf_counter() - t2}
     return [{"key": run.key, "record": run.record, "speed_kmh": run.speed_kmh,
              "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), "max_yq": r,
              "steps": int(sim.n_steps), "wall_time_s": wall / len(runs), "cpu_time_s": cpu / len(runs),
