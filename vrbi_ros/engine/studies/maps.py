@@ -168,10 +168,11 @@ class MapPlan:
 def plan_map(base: ScenarioConfig, grid: MapGrid, *, key=None, names: dict | None = None) -> MapPlan:
     """Check everything and list the runs, before any long work.
 
-    Builds a few :class:`Simulation` objects (no steps): at the lowest and the highest
-    speed for the track-A extents that hold the train over the whole sweep (one mesh, so
-    that each worker assembles and factorises the structure once), and once per (record,
-    offset) to check that the record and the offset fit (errors name the argument).
+    Plans two :class:`Simulation` objects (``build=False``: nothing assembled, no steps): at
+    the lowest and the highest speed, for the track-A extents that hold the train over the
+    whole sweep (one mesh, so that each worker assembles and factorises the structure once);
+    the first holds every (record, offset) as a member, which checks that each record and
+    offset fit (errors name the argument).
     ``key(run)`` gives each run its cache key (default: record, speed and offset).
     """
     from .simulate import Simulation
@@ -213,9 +214,8 @@ def plan_map(base: ScenarioConfig, grid: MapGrid, *, key=None, names: dict | Non
     for v in (v_lo, v_hi):
         # at the lowest speed, every (record, offset) as a member: each must fit its record
         members = [scenario(r, v, o) for r in grid.records for o in grid.arrival_offsets_s] if v == v_lo else None
-        sim = _checked_sim(Simulation, scenario(r0, v, o0), n, members=members)
-        x = sim.system.x["A"]
-        ends[v] = (float(-x[0]), float(x[-1] - sim.tb_cfg.bridge.span), sim.n_steps)
+        sim = _checked_sim(Simulation, scenario(r0, v, o0), n, members=members, build=False)
+        ends[v] = (*sim.track_a_extent_m, sim.n_steps)
     track_a = (max(e[0] for e in ends.values()), max(e[1] for e in ends.values()))
     steps = _steps_model(v_lo, ends[v_lo][2], v_hi, ends[v_hi][2])
     directions = {r: ("lateral", "bidirectional") if has_vertical[r] else ("lateral",) for r in grid.records}

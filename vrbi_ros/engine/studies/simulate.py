@@ -114,10 +114,14 @@ class Simulation:
         direction is bidirectional, its own vertical column, after the gravity column 0
         (:attr:`layout`, :meth:`member_columns`).  Default: ``scenario`` alone, in the
         three columns gravity, lateral, vertical.
+    build : bool
+        False: only check the scenario and its members, place the train and time the run
+        (``n_steps``, ``t_end``, ``track_a_extent_m``), without assembling anything; such a
+        Simulation cannot step (the safety maps plan with it).
     """
 
     def __init__(self, scenario: ScenarioConfig, *, columns: str = "single", track_a: tuple | None = None,
-                 cache: dict | None = None, members=None):
+                 cache: dict | None = None, members=None, build: bool = True):
         self.scenario = sc = scenario
         tb_cfg = load(TrackBridgeConfig, resolve_config_path(sc.track_bridge))
         veh_cfg = load(VehicleConfig, resolve_config_path(sc.vehicle))
@@ -171,6 +175,10 @@ class Simulation:
                 raise ConfigError(f"scenario {sc.name}: track A of {track_a[0]:.1f} m before / {track_a[1]:.1f} m after "
                                   f"the bridge cannot hold the train (needs {before:.1f} / {after:.1f} m)")
             before, after = track_a
+        h = tb_cfg.mesh.element_length                                    # whole elements, as the system builds them
+        self.track_a_extent_m = tuple(float(np.ceil(e / h - 1e-9) * h) for e in (before, after))
+        if not build:
+            return
         cache = {} if cache is None else cache
         key = (resolve_config_path(sc.track_bridge).resolve(), round(before, 9), round(after, 9))
         if cache.get("system_key") != key:
