@@ -210,6 +210,11 @@ class Car:
         self.gravity_load[vertical] = -self.gravity * np.diag(self.mass)[vertical]
         self.total_mass = config.car_body.mass + 2 * config.bogie.mass + 4 * config.wheelset.mass
         self._lateral_rows_k, self._lateral_rows_c = self._side_lateral_rows()
+        # the forces are linear in (q, qd, qdd) plus the weight: their maps from unit states
+        unit, rest = np.eye(N_DOF), np.zeros((N_DOF, N_DOF))
+        self._force_maps = [np.stack(self._wheel_forces(*state, 0.0), axis=-3).reshape(N_DOF, 16)
+                            for state in ((unit, rest, rest), (rest, unit, rest), (rest, rest, unit))]
+        self._weight_forces = np.stack(self._wheel_forces(rest[0], rest[0], rest[0], 1.0), axis=-3).ravel()
 
     # ----------------------------------------------------------------- public
     @staticmethod
@@ -248,7 +253,7 @@ class Car:
         labels = tuple(_mode_label(shapes[:, m], energy[:, m]) for m in range(shapes.shape[1]))
         return RigidTrackModes(np.sqrt(np.clip(lam, 0.0, None)) / (2 * np.pi), shapes, labels)
 
-    def contact_forces(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
+    def contact_forces(self, q, qd, qdd, gravity=1.0) -> tuple[np.ndarray, np.ndarray]:
         """Wheel-rail contact forces from the wheelsets' equations of motion (MODEL.md §5).
 
         Parameters
@@ -256,6 +261,9 @@ class Car:
         q, qd, qdd : array_like (..., 27)
             Car displacements [m, rad], velocities and accelerations (any leading shape, e.g.
             time steps).
+        gravity : float or array_like broadcastable to the leading shape
+            Weight factor of the car's weight (1: the real car; 0 for the ground-motion
+            columns of a superposition, whose states carry no weight).
 
         Returns
         -------
@@ -266,7 +274,7 @@ class Car:
 
         Notes
         -----
-        With f = M qdd + C qd + K q - gravity_load restricted to one wheelset's rows (the
+        With f = M qdd + C qd + K q - gravity * gravity_load restricted to one wheelset's rows (the
         generalized force the rails must supply), and the contacts at (0, -r, -/+b) from the
         axle centre (b = gauge/2, r = wheel radius), virtual work gives
 
@@ -278,12 +286,24 @@ class Car:
         statically indeterminate: ``own_side`` (default) gives each wheel half the lateral
         inertia m_w w''/2 plus the force balancing the primary lateral spring and dashpot of its
         own side; ``equal`` gives each f_w/2.
+
+        All of it is linear in (q, qd, qdd) plus the weight term: the forces are evaluated
+        with the maps of unit states (:meth:`_wheel_forces`, built once).
         """
         q, qd, qdd = (np.asarray(a, dtype=float) for a in (q, qd, qdd))
         for name, a in (("q", q), ("qd", qd), ("qdd", qdd)):
             if a.shape[-1:] != (N_DOF,):
                 raise ValueError(f"{name}: expected shape (..., {N_DOF}), got {a.shape}")
-        f = qdd @ self.mass.T + qd @ self.damping.T + q @ self.stiffness.T - self.gravity_load
+        Lq, Lv, La = self._force_maps
+        F = q @ Lq + qd @ Lv + qdd @ La + np.asarray(gravity, dtype=float)[..., None] * self._weight_forces
+        F = F.reshape(F.shape[:-1] + (2, 4, 2))
+        return F[..., 0, :, :], F[..., 1, :, :]
+
+    def _wheel_forces(self, q, qd, qdd, gravity) -> tuple[np.ndarray, np.ndarray]:
+        """V, H (..., 4, 2) by the equations of :meth:`contact_forces` (``gravity``: the
+        weight factor)."""
+        weight = np.asarray(gravity, dtype=float)[..., None] * self.gravity_load
+        f = qdd @ self.mass.T + qd @ self.damping.T + q @ self.stiffness.T - weight
         f = f[..., WHEELSETS].reshape(f.shape[:-1] + (4, 3))
         f_v, f_w, f_theta = f[..., 0], f[..., 1], f[..., 2]
         b, r = self.half_gauge, self.wheel_radius

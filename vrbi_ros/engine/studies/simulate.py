@@ -317,13 +317,7 @@ class Simulation:
         The car's wheelset equations include its weight; a column whose gravity factor is
         g_k carries g_k times it (0 for the ground-motion columns of a superposition run)."""
         q, qd, qdd = self.stepper.vehicle_state()
-        V, H = self.car.contact_forces(q, qd, qdd)
-        w = (1.0 - self.stepper.gravity)[:, None, None, None]
-        if np.any(w):
-            zero = np.zeros(q.shape[-1])
-            V0, H0 = self.car.contact_forces(zero, zero, zero)      # the weight alone, (4, 2)
-            V, H = V - w * V0, H - w * H0
-        return V, H
+        return self.car.contact_forces(q, qd, qdd, gravity=self.stepper.gravity[:, None])
 
     def initial_result(self) -> StepResult:
         """The state at t = 0 (static equilibrium) in the form of a step result."""
@@ -415,12 +409,23 @@ class Simulation:
         n = self.n_steps + 1
         V = np.zeros((n, self.n_columns, self.scenario.cars, 4, 2))
         H = np.zeros_like(V)
-        V[0], H[0] = self.contact_forces()
-        for i in range(1, n):
-            self._advance()                      # no per-step outputs: only the forces are kept
-            V[i], H[i] = self.contact_forces()
-            if progress is not None:
-                progress(i, n - 1)
+        # only the forces are kept: the vehicle states of up to 256 steps are buffered and
+        # turned into forces at once (Car.contact_forces is linear and vectorised over steps)
+        st = self.stepper
+        states = np.empty((3, min(n, 256), self.n_columns, self.scenario.cars, self.car.mass.shape[0]))
+        gravity = st.gravity[:, None]
+        first = 0
+        for i in range(n):
+            if i > 0:
+                self._advance()
+                if progress is not None:
+                    progress(i, n - 1)
+            for buffer, q in zip(states, st.vehicle_state()):
+                buffer[i - first] = q
+            if i - first + 1 == states.shape[1] or i == n - 1:
+                m = i - first + 1
+                V[first:i + 1], H[first:i + 1] = self.car.contact_forces(*states[:, :m], gravity=gravity)
+                first = i + 1
         return np.arange(n) * self.dt, V, H
 
 
