@@ -1,9 +1,9 @@
 """Benchmark: the default moving-train scenario (15 cars, 200 km/h, dt 0.005 s) in real time.
 
 Prints simulated seconds per wall second (the real-time factor; target >= 20 on one core)
-and the per-step cost split: contact assembly (moving contact rows, interface matrix),
-solve (banded back-substitutions and the interface solve), contact forces (vehicle state
-and wheel forces, safety filter and indices), bridge outputs and the rest.
+and the per-step cost split: the coupled step (``CoupledStepper.step``: history, solves,
+moving contacts, interface), contact forces (vehicle state and wheel forces, safety
+filter) and the rest (indices, bridge outputs, the step result).
 Single-thread BLAS (set below, before numpy is imported), medians of several runs.
 
     .venv/bin/python benchmarks/bench_train.py [--repeats 3] [--steps 600] [--record tcu068]
@@ -22,16 +22,12 @@ import statistics  # noqa: E402
 import time  # noqa: E402
 from collections import defaultdict  # noqa: E402
 
-import numpy as np  # noqa: E402
-
 from vrbi_ros.engine.coupling import stepper as stepper_mod  # noqa: E402
 from vrbi_ros.engine.studies import simulate as simulate_mod  # noqa: E402
 from vrbi_ros.engine.studies.scenario import load_scenario  # noqa: E402
 
 PHASES = {
-    "assembly": [(stepper_mod.CoupledStepper, "_rows"), (stepper_mod.CoupledStepper, "_w_rows"),
-                 (stepper_mod.CoupledStepper, "_interface_matrix")],
-    "solve": [(stepper_mod.BandedSPDSolver, "solve")],
+    "coupled_step": [(stepper_mod.CoupledStepper, "step")],
     "contact_forces": [(simulate_mod.Simulation, "contact_forces"),
                        (simulate_mod.safety.ContactForceFilter, "step")],
 }
@@ -52,16 +48,6 @@ def instrument(totals):
                 finally:
                     totals[__phase] += time.perf_counter() - t
             setattr(owner, name, wrapped)
-    solve = np.linalg.solve
-
-    def timed_solve(*a, **k):
-        t = time.perf_counter()
-        try:
-            return solve(*a, **k)
-        finally:
-            totals["solve"] += time.perf_counter() - t
-    np.linalg.solve = timed_solve
-    originals.append((np.linalg, "solve", solve))
     return originals
 
 
