@@ -10,7 +10,7 @@ so the order of completion never matters: every batch is computed on its own by 
 code, and the caller sorts before writing.
 
 Each worker process (thread, on a multi-threaded worker) keeps one Simulation cache, so the
-track-bridge system and its structure inverse (about 2-5 s and 150 MB for a 15-car map)
+track-bridge system and its structure inverse (about 2 s and 60 MB for a 15-car map)
 are built once per worker and reused by every speed.  Workers report their steps through
 Dask events (``log_event``) so that a progress bar can move within long runs.
 """
