@@ -5,6 +5,11 @@ domains whose Fast DDS ports are bound on this machine or that another test sess
 on) and exports it, with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, into os.environ, so the test
 process and every subprocess it starts talk only to each other.  Two test runs in parallel (or
 a running node graph) therefore cannot cross-talk.  Set VRBI_TEST_ROS_DOMAIN_ID to force a domain.
+
+Ctrl-C: tests stop commands with SIGINT and expect status 130.  A shell that starts pytest in
+the background (``nohup``, ``&`` without job control) leaves SIGINT ignored, and an ignored
+signal stays ignored in every child; the default handler is put back here so that the
+commands the tests start see SIGINT as a user would send it.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import fcntl
 import os
 import random
 import shutil
+import signal
 import tempfile
 from pathlib import Path
 
@@ -21,6 +27,9 @@ import pytest
 DOMAIN_RANGE = range(1, 102)          # 1..101: all valid for Fast DDS' default port mapping
 _FASTDDS_PORT_BASE = 7400             # Fast DDS: ports of domain d are 7400 + 250 d + [0, 250)
 _FASTDDS_DOMAIN_GAIN = 250
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 _lock_file = None                     # held open for the whole session: our claim on the domain
 _log_dir: str | None = None
