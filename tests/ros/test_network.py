@@ -65,6 +65,16 @@ def in_ns(ns, cmd, env, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
 
 
+def wait_listening(monitor) -> None:
+    """Read the monitor's stderr up to its 'listening' line (it prints it once subscribed)."""
+    seen = []
+    for line in monitor.stderr:
+        seen.append(line)
+        if line.startswith("vrbi monitor: listening"):
+            return
+    raise AssertionError("the monitor ended before it was listening: " + "".join(seen)[-2000:])
+
+
 def graph_and_monitors(namespaces, ros_domain_id, network):
     """Monitors in A and B, then the graph in A; the remote monitor is stopped (SIGINT) a few
     seconds after the graph and the local monitor have finished, so its silence is measured
@@ -75,8 +85,13 @@ def graph_and_monitors(namespaces, ros_domain_id, network):
     watch = ["monitor", "--json-lines", "--network", network]
     local_monitor = in_ns(namespaces["a"], VRBI + watch + ["--timeout", "600"], env)
     remote_monitor = in_ns(namespaces["b"], VRBI + watch, env)
-    time.sleep(2.0)
-    graph = in_ns(namespaces["a"], VRBI + ["launch", "resting_car", "--duration", "1.0", "--max-speed", "--json",
+    for m in (local_monitor, remote_monitor):        # subscribed before the graph starts (a short run ends in
+        wait_listening(m)                            # seconds: a monitor still starting would miss all of it)
+    time.sleep(1.0)
+    # 5 s at real time: DDS discovery between participants can take a few seconds (Fast DDS's periodic
+    # announcements reach a participant whose ID lies beyond the initial peers' range): a run that ends
+    # sooner may end before the monitors match it (seen in about 1 run of 4 with a 1 s run at max speed)
+    graph = in_ns(namespaces["a"], VRBI + ["launch", "resting_car", "--duration", "5.0", "--rate", "1", "--json",
                                            "--network", network, "--no-rrd", "--no-bag"], env)
     g_out, g_err = graph.communicate(timeout=600)
     outs = []

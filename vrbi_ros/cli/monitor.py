@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -105,7 +106,7 @@ class Watch:
 def run(args: argparse.Namespace) -> int:
     if args.timeout < 0:
         raise ValueError(f"--timeout must be >= 0 s, got {args.timeout}")
-    apply_network_options(args)
+    net = apply_network_options(args)
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
@@ -142,6 +143,9 @@ def run(args: argparse.Namespace) -> int:
         node.create_subscription(EndOfStream, qos.END_OF_STREAM, on_end, qos.END_OF_STREAM_QOS)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        # on stderr (stdout may be JSON lines): from here on a starting run is seen from its start
+        print(f"vrbi monitor: listening on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}, "
+              f"discovery {net.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or 'default'}", file=sys.stderr, flush=True)
         if not args.json_lines and sys.stdout.isatty():
             from rich.live import Live
             live = Live(watch.table(), refresh_per_second=5)
