@@ -54,10 +54,24 @@ def namespaces():
             sh("ip", "-n", ns, "link", "set", dev, "up", "multicast", "on")
             sh("ip", "-n", ns, "link", "set", "lo", "up")
             sh("ip", "-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)
+        wait_links_up(((a, va), (b, vb)))
         yield {"a": a, "b": b, "ip_a": ip_a, "ip_b": ip_b}
     finally:
         for ns in created:
             sh("ip", "netns", "delete", ns, check=False)
+
+
+def wait_links_up(links, timeout: float = 20.0) -> None:
+    """Wait until both ends of the veth pair have carrier (state UP): a DDS participant created
+    before that binds to the interfaces it sees then, and may never discover its peers."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        states = [sh("ip", "-n", ns, "-o", "link", "show", dev).stdout for ns, dev in links]
+        if all("state UP" in st and "LOWER_UP" in st for st in states):
+            time.sleep(0.5)
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"veth links not up after {timeout:g} s: {states}")
 
 
 def in_ns(ns, cmd, env, **kw):
