@@ -93,7 +93,10 @@ def graph_and_monitors(namespaces, ros_domain_id, network):
     """Monitors in A and B, then the graph in A; the remote monitor is stopped (SIGINT) a few
     seconds after the graph and the local monitor have finished, so its silence is measured
     over the whole run however slow the machine is."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), PYTHONUNBUFFERED="1")
+    # UDP only: namespaces share /dev/shm, so Fast DDS's shared-memory transport would join them as
+    # one host (and stale segments of earlier tests' killed processes could swallow samples);
+    # another host has no shared memory
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), PYTHONUNBUFFERED="1", FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     env.pop("ROS_STATIC_PEERS", None)
     watch = ["monitor", "--json-lines", "--network", network]
