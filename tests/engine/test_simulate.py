@@ -134,6 +134,22 @@ def test_negative_or_nan_mass_in_vehicle_config_named(tmp_path):
             Simulation(resting(vehicle=str(p)))
 
 
+def test_bad_members_are_refused_before_any_work():
+    """Members of one superposition run may change only their ground motion; members need a
+    superposition run; a planning-only Simulation (build=False) cannot step."""
+    sc = load_scenario("moving_train").with_overrides(cars=1)
+    with pytest.raises(ValueError, match="speed_kmh"):
+        Simulation(sc, columns="superposition", members=[sc, sc.with_overrides(speed_kmh=150.0)], build=False)
+    with pytest.raises(ValueError, match="superposition"):
+        Simulation(sc, members=[sc], build=False)
+    with pytest.raises(ValueError, match="at least one"):
+        Simulation(sc, columns="superposition", members=[], build=False)
+    plan = Simulation(sc, columns="superposition", members=[sc, sc.with_overrides(record="elcentro")], build=False)
+    assert plan.n_steps > 0 and plan.track_a_extent_m[0] > 0
+    with pytest.raises(RuntimeError, match="build=False"):
+        plan.step()
+
+
 def test_simulate_cli_json_and_outputs(capsys, tmp_path):
     """Exact answer: the documented JSON keys; resting car at 0 gal gives the 67.4 kN static
     load; --out writes a NetCDF file with units and the figures."""

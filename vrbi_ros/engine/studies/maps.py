@@ -31,6 +31,7 @@ Dask layer in :mod:`.distributed`.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import time as _time
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ from .. import safety
 from ..config import ConfigError
 from ..records import load_record, registry
 from .scenario import ScenarioConfig
-from .superposition import filter_columns
+from .superposition import column_layout, filter_columns
 
 DIRECTIONS = ("lateral", "bidirectional")
 #: names of the grid's fields in error messages (the CLI passes its option names instead)
@@ -258,11 +259,6 @@ def _steps_model(v1, n1, v2, n2):
 MAX_BATCH_COLUMNS = 12
 
 
-def run_columns(run: MapRun) -> int:
-    """State columns a run adds to a batch: lateral, and vertical if it is run bidirectionally."""
-    return 2 if run.scenario.direction == "bidirectional" else 1
-
-
 @dataclass(frozen=True)
 class MapBatch:
     """One engine run of a map: runs of one speed (records x arrival offsets) that share the
@@ -272,7 +268,6 @@ class MapBatch:
 
     @property
     def key(self) -> str:
-        import hashlib
         return hashlib.sha256("|".join(r.key for r in self.runs).encode()).hexdigest()[:32]
 
     @property
@@ -285,8 +280,8 @@ class MapBatch:
 
     @property
     def columns(self) -> int:
-        """State columns of the engine run (gravity + the runs' columns; 3 for a single run)."""
-        return 3 if len(self.runs) == 1 else 1 + sum(run_columns(r) for r in self.runs)
+        """State columns of the engine run (:func:`.superposition.column_layout`)."""
+        return column_layout(r.scenario.direction for r in self.runs)[0]
 
     def sort_key(self) -> tuple:
         return self.runs[0].sort_key()
@@ -303,13 +298,12 @@ def batch_runs(runs, max_columns: int = MAX_BATCH_COLUMNS) -> list[MapBatch]:
         groups.setdefault((r.speed_kmh, r.track_a, r.pga_gal, r.estimated_steps), []).append(r)
     out = []
     for group in groups.values():
-        chunk, cols = [], 1
+        chunk = []
         for r in group:
-            if chunk and cols + run_columns(r) > max_columns:
+            if chunk and MapBatch(tuple(chunk + [r])).columns > max_columns:
                 out.append(MapBatch(tuple(chunk)))
-                chunk, cols = [], 1
+                chunk = []
             chunk.append(r)
-            cols += run_columns(r)
         out.append(MapBatch(tuple(chunk)))
     return sorted(out, key=MapBatch.sort_key)
 

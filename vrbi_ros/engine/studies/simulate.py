@@ -19,6 +19,7 @@ at constant velocity that loads nothing in the linear model).
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass, field
 
@@ -34,6 +35,7 @@ from ..track_bridge.config import TrackBridgeConfig
 from ..track_bridge.system import TRACK_A
 from ..vehicle import Car, Train, VehicleConfig
 from .scenario import ScenarioConfig, resolve_config_path
+from .superposition import column_layout
 
 GAL = 0.01  # [m/s^2 per gal]
 MAX_TRACK_LENGTH_M = 5000.0  # [m] longest track A modelled (a train placed beyond it is an input error)
@@ -146,7 +148,6 @@ class Simulation:
         self.motions = tuple(a[0] for a in aligned)
         self.motion = self.motions[0]
         self.arrival_record_time_s = aligned[0][1]
-        self.arrival_record_times_s = tuple(a[1] for a in aligned)
         record, motion, start = aligned[0][2], aligned[0][3], aligned[0][4]
         # --- train placement and run length
         length = self.train.length
@@ -178,6 +179,7 @@ class Simulation:
         h = tb_cfg.mesh.element_length                                    # whole elements, as the system builds them
         self.track_a_extent_m = tuple(float(np.ceil(e / h - 1e-9) * h) for e in (before, after))
         if not build:
+            self.stepper = None
             return
         cache = {} if cache is None else cache
         key = (resolve_config_path(sc.track_bridge).resolve(), round(before, 9), round(after, 9))
@@ -193,7 +195,8 @@ class Simulation:
             cache["inverse"] = StructureInverse(self.system, line, self.dt, (line.start, line.end))
             cache["inverse_dt"] = self.dt
         self.columns = columns
-        self.n_columns, self.layout = self._column_layout(columns)
+        self.n_columns, self.layout = ((1, [(0, None)]) if columns == "single" else
+                                       column_layout(m.direction for m in self.members))
         gravity = np.zeros(self.n_columns)
         gravity[0] = 1.0
         centres = head0 + self.train.car_offsets
@@ -223,23 +226,6 @@ class Simulation:
                               f"{start - motion.record_start:.3f} s, outside the processed motion "
                               f"(record {sc.record!r}, arrival offset {sc.arrival_offset_s:g} s)")
         return motion.from_time(start), arrival - motion.record_start, record, motion, start
-
-    def _column_layout(self, columns: str) -> tuple[int, list]:
-        """Number of state columns and, per member, its (lateral, vertical) columns (vertical
-        None when the member has no vertical motion)."""
-        if columns == "single":
-            return 1, [(0, None)]
-        if len(self.members) == 1:              # gravity, lateral, vertical (zero when lateral only)
-            return 3, [(1, 2)]
-        layout, k = [], 1
-        for m in self.members:
-            if m.direction == "bidirectional":
-                layout.append((k, k + 1))
-                k += 2
-            else:
-                layout.append((k, None))
-                k += 1
-        return k, layout
 
     def _ground_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Superposition runs: the ground sample of every step in every column, (n + 1, 3, k)
@@ -280,6 +266,8 @@ class Simulation:
 
     def _advance(self, ground=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step the coupled system once; returns the ground sample (acc, vel, disp) used."""
+        if self.stepper is None:
+            raise RuntimeError("this Simulation was made with build=False (planning only): it cannot step")
         if self.step_index >= self.n_steps:
             raise RuntimeError(f"the run has ended after {self.n_steps} steps")
         i = self.step_index + 1
@@ -435,7 +423,6 @@ MEMBER_FIELDS = ("name", "record", "pga_lateral_gal", "direction", "arrival", "a
 
 def _check_member(base: ScenarioConfig, member: ScenarioConfig) -> None:
     """A member shares everything but its ground motion with the run's scenario."""
-    import dataclasses
     a, b = dataclasses.asdict(base), dataclasses.asdict(member)
     diff = sorted(k for k in a if k not in MEMBER_FIELDS and a[k] != b[k])
     if diff:

@@ -16,6 +16,25 @@ import numpy as np
 from .. import safety
 
 
+def column_layout(directions) -> tuple[int, list]:
+    """State columns of a superposition run whose ground motions (members) have the given
+    directions: their number k and, per member, its (lateral, vertical) columns, vertical
+    None for a lateral-only member.  Column 0 is gravity.  One member always gets the three
+    columns gravity, lateral, vertical (the vertical one zero when it is lateral only)."""
+    directions = list(directions)
+    if len(directions) == 1:
+        return 3, [(1, 2)]
+    layout, k = [], 1
+    for d in directions:
+        if d == "bidirectional":
+            layout.append((k, k + 1))
+            k += 2
+        else:
+            layout.append((k, None))
+            k += 1
+    return k, layout
+
+
 def combine(V: np.ndarray, H: np.ndarray, pga_gal: float, bidirectional: bool) -> tuple[np.ndarray, np.ndarray]:
     """Forces (n, cars, 4, 2) at lateral PGA ``pga_gal`` [gal] from columns (n, 3, cars, 4, 2)."""
     w = np.array([1.0, pga_gal, pga_gal if bidirectional else 0.0])
