@@ -37,6 +37,11 @@ def read_results(out: Path) -> dict[str, bytes]:
     return {name: (out / name).read_bytes() for name in RESULT_FILES}
 
 
+def finished(cache: Path) -> list[Path]:
+    """The cache's finished run files (a file being written is a hidden temporary beside them)."""
+    return sorted(p for p in cache.glob("*.json") if not p.name.startswith("."))
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """The small map on one worker, with its figures."""
@@ -140,16 +145,16 @@ def test_interrupted_map_resumes(reference, tmp_path, sig):
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     cache = tmp_path / "cache"
     deadline = time.monotonic() + 180
-    while time.monotonic() < deadline and proc.poll() is None and len(list(cache.glob("*.json"))) < 2:
+    while time.monotonic() < deadline and proc.poll() is None and len(finished(cache)) < 2:
         time.sleep(0.05)
     assert proc.poll() is None, "the map finished before it could be interrupted"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted" in err
-    done = len(list(cache.glob("*.json")))
+    done = len(finished(cache))
     assert 2 <= done < 8
-    assert not [p for p in cache.iterdir() if not p.name.endswith(".json")]      # no half-written file
+    assert sorted(cache.iterdir()) == finished(cache)                           # no half-written file
     assert not (tmp_path / "allowable_speed.csv").exists()
     s = json.loads(vrbi_map(tmp_path, "--workers", "2", "--no-figures").stdout)
     assert (s["runs_cached"], s["runs_computed"]) == (done, 8 - done)
