@@ -67,6 +67,93 @@ def add_scenario_overrides(parser: argparse.ArgumentParser, *, record_help: str)
     parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: automatic)")
 
 
+def add_excitation_options(parser: argparse.ArgumentParser, *, factor_range: bool = False) -> None:
+    """The ground motion by zone (left roadbed, left bearing, right bearing, right roadbed)
+    and the record processing, shared by ``simulate``, ``launch`` and ``map``."""
+    g = parser.add_argument_group("ground motion by zone (non-uniform support motion)")
+    g.add_argument("--approach", metavar="MODEL", choices=("uniform", "fixed-approaches", "wave-passage", "zones"),
+                   help="uniform (every zone moves with the record; default), fixed-approaches (the bearings move, "
+                        "the ground under the approach tracks stays at rest), wave-passage (a wave along the track at "
+                        "--apparent-velocity), zones (--approach-factor/-delay/-record for both roadbeds)")
+    g.add_argument("--apparent-velocity", type=float, metavar="M_S",
+                   help="wave-passage: apparent velocity of the wave along the track [m/s] (> 0)")
+    g.add_argument("--approach-factor", metavar="F:F:S" if factor_range else "F",
+                   help="factor on the approaches' (roadbed) ground motion [-] (0 = at rest)"
+                        + ("; a range START:STOP:STEP maps it as a third axis" if factor_range else ""))
+    g.add_argument("--approach-delay", type=float, metavar="S", help="delay of the approaches' ground motion [s]")
+    g.add_argument("--approach-record", metavar="NAME_OR_PATH",
+                   help="a record of the approaches' own (same time step and processing as the scenario's)")
+    g.add_argument("--corners", metavar="F1,F2,F3,F4",
+                   help="Ormsby band-pass corners [Hz] (default: the record's, see `vrbi record list`)")
+    g.add_argument("--baseline-order", type=int, metavar="N", help="baseline-correction order 0..3 (default: the record's)")
+
+
+def excitation_overrides(args: argparse.Namespace, scenario) -> dict:
+    """Scenario overrides (for ``ScenarioConfig.with_overrides``) from the options of
+    :func:`add_excitation_options`; raises ValueError naming the option."""
+    import dataclasses
+
+    from vrbi_ros.engine.excitation import ExcitationConfig, approach_excitation
+
+    out = {}
+    model = getattr(args, "approach", None)
+    velocity = getattr(args, "apparent_velocity", None)
+    factor = getattr(args, "approach_factor", None)
+    delay, record = getattr(args, "approach_delay", None), getattr(args, "approach_record", None)
+    if isinstance(factor, str):
+        if ":" in factor or "," in factor:
+            raise ValueError(f"--approach-factor: a single factor here, got {factor!r}")
+        try:
+            factor = float(factor)
+        except ValueError:
+            raise ValueError(f"--approach-factor: expected a number, got {factor!r}") from None
+    if factor is not None and not math.isfinite(factor):
+        raise ValueError(f"--approach-factor: expected a finite number, got {factor!r}")
+    if delay is not None and not math.isfinite(delay):
+        raise ValueError(f"--approach-delay: expected a finite number of seconds, got {delay!r}")
+    zone_options = [o for o, v in (("--approach-factor", factor), ("--approach-delay", delay),
+                                   ("--approach-record", record)) if v is not None]
+    if velocity is not None:
+        if model not in (None, "wave-passage"):
+            raise ValueError(f"--apparent-velocity is for --approach wave-passage, not {model}")
+        if not (math.isfinite(velocity) and velocity > 0):
+            raise ValueError(f"--apparent-velocity must be > 0 m/s, got {velocity}")
+        model = "wave-passage"
+    if zone_options:
+        if model not in (None, "zones"):
+            raise ValueError(f"{', '.join(zone_options)} set the approaches of --approach zones (the general form), "
+                             f"not of --approach {model}")
+        exc = approach_excitation(factor, delay, record)
+    elif model == "wave-passage":
+        if velocity is None:
+            raise ValueError("--approach wave-passage needs --apparent-velocity M_S")
+        exc = ExcitationConfig(model="wave-passage", apparent_velocity_m_s=velocity)
+    elif model == "zones":
+        raise ValueError("--approach zones needs --approach-factor, --approach-delay or --approach-record")
+    elif model is not None:
+        exc = ExcitationConfig(model=model)
+    else:
+        exc = None
+    if exc is not None:
+        out["excitation"] = dataclasses.asdict(exc)
+    corners = getattr(args, "corners", None)
+    if corners is not None:
+        try:
+            values = tuple(float(c) for c in corners.split(","))
+        except ValueError:
+            raise ValueError(f"--corners: expected four numbers F1,F2,F3,F4 [Hz], got {corners!r}") from None
+        if len(values) != 4 or not all(math.isfinite(v) for v in values) or not (
+                0 < values[0] < values[1] < values[2] < values[3]):
+            raise ValueError(f"--corners: expected four increasing frequencies 0 < F1 < F2 < F3 < F4 [Hz], got {corners!r}")
+        out["ormsby_corners_hz"] = values
+    order = getattr(args, "baseline_order", None)
+    if order is not None:
+        if not 0 <= order <= 3:
+            raise ValueError(f"--baseline-order must be 0..3, got {order}")
+        out["baseline_order"] = order
+    return out
+
+
 def add_record_options(parser: argparse.ArgumentParser, *, required: bool = True) -> None:
     """--record NAME_OR_PATH plus the options a plain-text record needs."""
     parser.add_argument("--record", required=required, metavar="NAME_OR_PATH",

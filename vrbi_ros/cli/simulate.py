@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import add_scenario_overrides, atomic_path, parse_range, print_json
+from .common import add_excitation_options, add_scenario_overrides, atomic_path, excitation_overrides, parse_range, print_json
 
 
 def add_parser(sub) -> None:
@@ -23,6 +23,7 @@ def add_parser(sub) -> None:
                                    "train-track-bridge system under an earthquake record.")
     p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML, or a bundled name (resting_car, moving_train)")
     add_scenario_overrides(p, record_help="record (bundled name or file); comma list with --pga-sweep")
+    add_excitation_options(p)
     p.add_argument("--pga-sweep", metavar="A:B:S", help="maximum YQ against lateral PGA [gal] (Figure 10)")
     p.add_argument("--out", metavar="DIR", help="write time histories (NetCDF) and figures here")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -45,7 +46,7 @@ def _scenario(args):
     direction = "bidirectional" if args.vertical else "lateral" if args.lateral_only else None
     return sc.with_overrides(pga_lateral_gal=args.pga, direction=direction, speed_kmh=args.speed,
                              cars=args.cars, duration_s=args.duration,
-                             record=None if args.pga_sweep else args.record)
+                             record=None if args.pga_sweep else args.record, **excitation_overrides(args, sc))
 
 
 class _Progress:
@@ -96,7 +97,7 @@ def _title(s: dict) -> str:
     what = f"{s['cars']} car{'s' if s['cars'] > 1 else ''}"
     speed = f" at {s['speed_kmh']:.0f} km/h" if s["speed_kmh"] else " at rest"
     return (f"{what}{speed}, {s['record']} {s['pga_lateral_gal']:.0f} gal "
-            f"({'lateral + vertical' if s['direction'] == 'bidirectional' else 'lateral'})")
+            f"({'lateral + vertical' if s['direction'] == 'bidirectional' else 'lateral'}; {s['excitation']['label']})")
 
 
 def _write_outputs(out: Path, sim, result) -> list[str]:
@@ -105,6 +106,8 @@ def _write_outputs(out: Path, sim, result) -> list[str]:
 
     s = result.summary
     stem = f"{s['scenario']}_{s['record']}_{s['pga_lateral_gal']:.0f}gal_{s['direction']}"
+    if s["excitation"]["model"] != "uniform":
+        stem += "_" + s["excitation"]["label"].replace(" ", "")
     stem = "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in stem)
     title = _title(s)
     paths = [str(write_run(out / f"{stem}.nc", result, {"summary": s}))]
@@ -128,6 +131,18 @@ def _print_summary(s: dict) -> None:
     valid = "within" if s["linear_validity"] else "EXCEEDS"
     print(f"  max ballast relative displacement {1e3 * s['max_ballast_relative_displacement_m']:.4f} mm "
           f"({valid} the 2 mm linearity limit)")
+    print(f"  excitation: {s['excitation']['label']}"
+          + (f"; worst wheelset at x = {w['x_m']:.1f} m from the left abutment" if w.get("x_m") is not None else ""))
+    k = s.get("abutment_kink_m")
+    if k:
+        print(f"  rail kink across the abutments (lateral / vertical): left {1e3 * k['left']['lateral']:.2f} / "
+              f"{1e3 * k['left']['vertical']:.2f} mm, right {1e3 * k['right']['lateral']:.2f} / "
+              f"{1e3 * k['right']['vertical']:.2f} mm")
+    z = s.get("ballast_by_zone")
+    if z:
+        print("  ballast lateral by zone: " + ", ".join(
+            f"{name} {1e3 * v['max_lateral_m']:.3f} mm{'' if v['linear_validity'] else ' (> 2 mm)'}"
+            for name, v in z.items()))
     for o in s["outputs"]:
         print(f"  wrote {o}")
 
@@ -150,7 +165,9 @@ def _sweep(args, sc) -> int:
         V, H = filter_columns(V, H, sim.dt, sc.yq_filter_hz)
         curves[r] = max_yq_against_pga(V, H, pgas, bidir)
         rows += [{"record": r, "pga_gal": float(p), "max_yq": float(y)} for p, y in zip(pgas, curves[r])]
-    summary = {"scenario": sc.name, "direction": sc.direction, "records": records, "pga_gal": pgas.tolist(),
+    label = sc.excitation.label()
+    summary = {"scenario": sc.name, "direction": sc.direction, "excitation": label, "records": records,
+               "pga_gal": pgas.tolist(),
                "max_yq": {r: c.tolist() for r, c in curves.items()}, "outputs": []}
     if args.out:
         import csv
@@ -158,14 +175,15 @@ def _sweep(args, sc) -> int:
         from vrbi_ros.io import figures
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        csv_path = out / f"{sc.name}_max_yq_vs_pga_{sc.direction}.csv"
+        tag = "" if sc.excitation.model == "uniform" else "_" + label.replace(" ", "")
+        csv_path = out / f"{sc.name}_max_yq_vs_pga_{sc.direction}{tag}.csv"
         with atomic_path(csv_path) as tmp:
             with open(tmp, "w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=["record", "pga_gal", "max_yq"])
                 w.writeheader()
                 w.writerows(rows)
-        title = f"Maximum YQ against lateral PGA — {sc.name}, {sc.direction} (cf. Yang & Wu 2002 Fig. 10)"
-        png = figures.yq_against_pga(pgas, curves, title, out / f"{sc.name}_max_yq_vs_pga_{sc.direction}.png")
+        title = f"Maximum YQ against lateral PGA — {sc.name}, {sc.direction}, {label} (cf. Yang & Wu 2002 Fig. 10)"
+        png = figures.yq_against_pga(pgas, curves, title, out / f"{sc.name}_max_yq_vs_pga_{sc.direction}{tag}.png")
         summary["outputs"] = [str(csv_path), png]
     if args.json:
         print_json(summary)

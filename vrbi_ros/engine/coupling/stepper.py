@@ -70,6 +70,15 @@ WINDOW_GRID = 128
 WINDOWS_KEPT = 8
 
 
+def seismic_matrices(system) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The seismic load matrices a coupled run steps with: the zoned ones (n, G) of a
+    track-bridge system (non-uniform support motion, every zone its own ground), or the
+    uniform (n, 3) ones of a system without zones."""
+    if hasattr(system, "F_a_zones"):
+        return system.F_a_zones, system.F_v_zones, system.F_d_zones
+    return system.F_a, system.F_v, system.F_d
+
+
 def _solve(solver: BandedSPDSolver, b: np.ndarray) -> np.ndarray:
     """A^-1 b for b (n, k), by the substitution that is faster for k columns."""
     return solver.solve_multi(b) if b.shape[1] >= MULTI_RHS else solver.solve(b)
@@ -85,7 +94,9 @@ class StructurePart:
     index : (ndof,) int, position of each structure DOF in the part (-1 if not kept)
     K : sparse (n, n), the stiffness among the kept DOFs
     kbar : BandedSPDSolver of K_bar = K + a0 M + a1 C among the kept DOFs (:meth:`solve`)
-    history : sparse (n, 2 n + 9) CSC, [M | C | F_a F_v F_d]: one product with the stacked
+    history : sparse (n, 2 n + 3 G) CSC, [M | C | F_a F_v F_d] with the zoned seismic
+        matrices (G ground inputs: 3 components of each zone of
+        :data:`~vrbi_ros.engine.track_bridge.system.ZONES`): one product with the stacked
         [h_a; h_v; u_g''; u_g'; u_g] gives a step's right-hand side r_s
     """
 
@@ -100,7 +111,7 @@ class StructurePart:
         self.K = K
         self._A = (K + a0 * M + a1 * C).tocsr()
         self.kbar = BandedSPDSolver(self._A)
-        F = np.hstack([system.F_a, system.F_v, system.F_d])[self.dofs]
+        F = np.hstack(seismic_matrices(system))[self.dofs]
         self.history = sp.hstack([M, C, sp.csr_matrix(F)], format="csc")          # CSC: the faster product here
         self._windows = OrderedDict()
 
@@ -203,8 +214,10 @@ class StructureInverse:
         _, self._labels = csgraph.connected_components(pattern, directed=False)
         el = line.element_contact_dofs[int(e_lo):int(e_hi) + 1]
         self._contact = frozenset(self._labels[el[el >= 0]].tolist())
-        # components loaded by each ground direction (x, y, z) through F_a, F_v, F_d
-        loaded = (system.F_a != 0) | (system.F_v != 0) | (system.F_d != 0)
+        # components loaded by each ground direction (x, y, z) of any zone through F_a, F_v, F_d
+        F_a, F_v, F_d = seismic_matrices(system)
+        loaded = ((F_a != 0) | (F_v != 0) | (F_d != 0)).reshape(system.ndof, -1, 3).any(axis=1)
+        self.n_inputs = F_a.shape[1]
         self.loads = tuple(frozenset(self._labels[loaded[:, j]].tolist()) for j in range(3))
         self._parts = {}
         self.band, self.blocks, self.significant = self._invert(self.part(()), el)
@@ -426,9 +439,9 @@ class CoupledStepper:
     def _use_part(self, part: StructurePart) -> None:
         """Step on ``part`` from now on, carrying the state over (zero on DOFs it adds).
 
-        Two buffers [d; h_a; h_v; u_g''; u_g'; u_g] (3 n + 9, k) alternate: the current
+        Two buffers [d; h_a; h_v; u_g''; u_g'; u_g] (3 n + 3 G, k) alternate: the current
         state in one, the next step's history and state written into the other."""
-        buffers = np.zeros((2, 3 * part.n + 9, self.k))
+        buffers = np.zeros((2, 3 * part.n + 3 * self.inverse.n_inputs, self.k))
         if self._part is not None:
             full = np.zeros((3, self.system.ndof, self.k))
             full[:, self._part.dofs] = self._state().reshape(3, self._part.n, -1)
@@ -583,20 +596,27 @@ class CoupledStepper:
                          np.arange(n) * ld + kl + ku)
 
     def _admit(self, ground: np.ndarray) -> None:
-        """Bring in the components a ground sample (3, 3, k) loads that the part lacks."""
-        if self._lacking.size and ground[:, self._lacking].any():
-            moving = np.flatnonzero(ground.any(axis=2).any(axis=0))
+        """Bring in the components a ground sample (3, G, k) loads that the part lacks."""
+        by_direction = ground.reshape(3, -1, 3, ground.shape[-1]).any(axis=(0, 1, 3))       # (3,) x, y, z
+        if self._lacking.size and by_direction[self._lacking].any():
+            moving = np.flatnonzero(by_direction)
             self._use_part(self.inverse.part(np.union1d(np.setdiff1d(np.arange(3), self._lacking), moving)))
 
     # ------------------------------------------------------------------ stepping
     def step(self, acc: np.ndarray, vel: np.ndarray, disp: np.ndarray) -> None:
         """Advance one step; ``acc``, ``vel``, ``disp`` [m/s^2, m/s, m] of the ground at t + dt,
-        each (3, k) (or (3,) for one column), engine frame."""
+        engine frame: each the zones' (G, k) inputs (or (G,) for one column; G = 3 per zone of
+        :data:`~vrbi_ros.engine.track_bridge.system.ZONES`), or a uniform (3, k) / (3,)
+        motion of every zone alike."""
         a0, a1 = self.coef.a[:2]
         s, k = self.speed, self.k
-        ground = np.empty((3, 3, k))
+        G = self.inverse.n_inputs
+        ground = np.empty((3, G, k))
         for q, g in enumerate((acc, vel, disp)):
-            ground[q] = np.asarray(g, dtype=float).reshape(3, -1)
+            g = np.asarray(g, dtype=float)
+            if g.shape[0] == 3 and G != 3:
+                g = np.concatenate([g] * (G // 3), axis=0)
+            ground[q] = g.reshape(G, -1)
         t1 = self.t + self.coef.dt
         if t1 > self.t_end + 1e-9:
             raise RuntimeError(f"step to t = {t1:.6g} s is past the prepared end t_end = {self.t_end:.6g} s")
@@ -609,7 +629,7 @@ class CoupledStepper:
         # this step's history from the current state; B = [d (written at the end); h_a; h_v; ground]
         B = self._buffers[1 - self._current]
         np.matmul(self._next_history, self._state().reshape(3, -1), out=B[n:3 * n].reshape(2, -1))
-        B[3 * n:] = ground.reshape(9, k)
+        B[3 * n:] = ground.reshape(3 * G, k)
         r = part.history @ B[n:]                                             # r_s (n, k)
         h_af, h_vf = (self._next_history @ Q.reshape(3, -1)).reshape(2, C, nf, k)
         # history at the contact points: N h_a, N h_v, N' h_v

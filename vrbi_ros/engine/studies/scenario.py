@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..config import ConfigError, from_mapping, load, param
+from ..excitation import ExcitationConfig
 from ..paths import config_dir
 
 
@@ -46,12 +47,30 @@ class ScenarioConfig:
     track_bridge: str = param("track_bridge.yaml", doc="track-bridge config, relative to config/ or a path")
     track_margin_m: float = param(15.0, unit="m", ge=0.0,
                                   doc="modelled track beyond the outermost wheel at any time (to the semi-infinite ends)")
+    excitation: ExcitationConfig = param(ExcitationConfig(),
+                                         doc="ground motion of each zone: uniform, fixed-approaches, wave-passage, zones")
+    fade_in_s: float | None = param(None, unit="s", ge=0.0,
+                                    doc="raised-cosine fade-in of the ground motion from the start (default: the whole lead-in)")
+    ormsby_corners_hz: tuple[float, ...] | None = param(None, unit="Hz",
+                                                        doc="Ormsby corners f1, f2, f3, f4 (default: the record's)")
+    baseline_order: int | None = param(None, ge=0, le=3, doc="baseline-correction order (default: the record's)")
 
     def __post_init__(self):
+        if self.fade_in_s is not None and self.fade_in_s > self.lead_in_s + 1e-12:
+            raise ValueError(f"fade_in_s {self.fade_in_s:g} s is longer than lead_in_s {self.lead_in_s:g} s: "
+                             f"the fade-in must end by the time the record arrives")
+        if self.ormsby_corners_hz is not None and len(self.ormsby_corners_hz) != 4:
+            raise ValueError(f"ormsby_corners_hz: expected 4 corner frequencies f1 < f2 < f3 < f4 [Hz], "
+                             f"got {list(self.ormsby_corners_hz)}")
         if self.kind == "moving" and self.speed_kmh <= 0:
             raise ValueError(f"speed_kmh must be > 0 km/h for a moving train, got {self.speed_kmh}")
         if self.kind == "resting" and self.speed_kmh != 0:
             raise ValueError(f"speed_kmh must be 0 for resting cars, got {self.speed_kmh}")
+
+    @property
+    def fade_in(self) -> float:
+        """Fade-in duration [s] of the ground motion from the start (the lead-in by default)."""
+        return self.lead_in_s if self.fade_in_s is None else self.fade_in_s
 
     @property
     def speed(self) -> float:

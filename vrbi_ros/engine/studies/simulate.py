@@ -12,9 +12,15 @@ Timing (MODEL.md §4, §8).  t = 0 is the static start.  Moving train: the head 
 ``v * lead_in_s`` before the bridge and enters it at t = lead_in_s, when the record's
 ``arrival`` time (default: strong-motion onset, 5 % of the Arias intensity) occurs; the
 run ends ``after_bridge_s`` after the tail leaves the bridge.  Resting cars: the arrival
-time occurs at t = lead_in_s and the run ends at the end of the record.  The motion is
-re-based to start at rest at t = 0 (:meth:`GroundMotion.from_time`, a rigid translation
-at constant velocity that loads nothing in the linear model).
+time occurs at t = lead_in_s and the run ends at the end of the record.  The motion starts
+from rest at t = 0 (:func:`~vrbi_ros.engine.excitation.start_from_rest`,
+with the scenario record's common motion re-based — a rigid translation, exact — and each
+zone's difference from it faded in), so that no offset or drift is added between zones
+that move differently.
+
+Ground motion by zone (:mod:`vrbi_ros.engine.excitation`): the scenario's ``excitation``
+gives every zone (left roadbed, left bearing, right bearing, right roadbed) its motion; a
+run steps with the zones' samples, (4, 3) per quantity.  ``uniform`` moves every zone alike.
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ import numpy as np
 from .. import safety
 from ..config import ConfigError, load
 from ..coupling import CoupledStepper, TrackLine, VehicleModel
-from ..motion import ProcessingConfig, process_record
+from ..excitation import ZONES, start_from_rest, support_motion
+from ..motion import GroundMotion, ProcessingConfig, process_record
 from ..records import load_record
 from ..track_bridge import TrackBridgeSystem
 from ..track_bridge.config import TrackBridgeConfig
@@ -38,6 +45,9 @@ from .scenario import ScenarioConfig, resolve_config_path
 from .superposition import column_layout
 
 GAL = 0.01  # [m/s^2 per gal]
+#: regions of the ballast for the DS-804 check per zone: on the span, within the abutment
+#: transitions (TRANSITION_HALF_WIDTH_M either side), on the roadbed
+REGIONS = ("span", "transitions", "roadbed")
 MAX_TRACK_LENGTH_M = 5000.0  # [m] longest track A modelled (a train placed beyond it is an input error)
 
 
@@ -51,6 +61,8 @@ class BridgeSample:
     midspan_torsion_acceleration: float  # [rad/s^2]
     ballast_lateral: float              # max |rail - support| lateral over all rail nodes [m]
     ballast_vertical: float             # max |rail - support| vertical [m]
+    abutment_kink: np.ndarray = None    # (2, 2) [left, right] x [lateral, vertical] rail kink of track A [m]
+    ballast_by_region: np.ndarray = None  # (3, 2) REGIONS x [lateral, vertical] max |rail - support| [m]
 
 
 @dataclass(frozen=True)
@@ -85,9 +97,11 @@ class RunResult:
     midspan_acceleration: np.ndarray  # (n, 4) [m/s^2], [rad/s^2]
     ballast_lateral: np.ndarray     # (n,) [m]
     ballast_vertical: np.ndarray    # (n,) [m]
-    ground: np.ndarray              # (n, 3, 3) acc, vel, disp x, y, z
+    ground: np.ndarray              # (n, 3, 3) acc, vel, disp x, y, z of the scenario's record (reference)
     filtered_vertical_force: np.ndarray = None  # (n, cars, 4, 2) forces the indices use [N]
     filtered_lateral_force: np.ndarray = None
+    abutment_kink: np.ndarray = None  # (n, 2, 2) rail kink across [left, right] abutment, [lateral, vertical] [m]
+    ballast_by_region: np.ndarray = None  # (n, 3, 2) max |rail - support| per REGIONS, [lateral, vertical] [m]
     wall_time_s: float = 0.0
     summary: dict = field(default_factory=dict)
 
@@ -144,9 +158,14 @@ class Simulation:
             raise ValueError("members: give at least one scenario")
         for m in self.members:
             _check_member(sc, m)
-        aligned = [self._aligned_motion(m, columns) for m in self.members]
-        self.motions = tuple(a[0] for a in aligned)
+        aligned = [self._aligned_motion(m, columns, tb_cfg.bridge.span) for m in self.members]
+        self.supports = tuple(a[0] for a in aligned)
+        self.support = self.supports[0]
+        self.motions = tuple(sm.reference for sm in self.supports)
         self.motion = self.motions[0]
+        self.processed_motion = aligned[0][3]
+        self.start_record_time_s = aligned[0][4]          # [s] on the processed motion's time axis
+        self.excitation = sc.excitation
         self.arrival_record_time_s = aligned[0][1]
         record, motion, start = aligned[0][2], aligned[0][3], aligned[0][4]
         # --- train placement and run length
@@ -205,19 +224,40 @@ class Simulation:
         V0, H0 = self.contact_forces()
         self.force_filter = safety.ContactForceFilter(self.dt, sc.yq_filter_hz, V0[0], H0[0])
         self._on_span = np.array([on for _, _, on in self.system.ballast_nodes], dtype=bool)
+        self._region_masks = [self.system.ballast_region == r for r in REGIONS]
         self.step_index = 0
         self._ground = self._ground_table() if columns == "superposition" else None
 
-    def _aligned_motion(self, sc: ScenarioConfig, columns: str):
-        """The processed motion of ``sc`` from the run's start on (re-based to rest), the
-        arrival time in record time [s], the record, the unshifted motion and the start [s]."""
+    def _aligned_motion(self, sc: ScenarioConfig, columns: str, span: float):
+        """Every zone's processed motion of ``sc`` from the run's start on, faded in from rest
+        (:class:`~vrbi_ros.engine.excitation.SupportMotion`), the arrival time in record time
+        [s], the record, the scenario record's unshifted motion and the start [s]."""
         record = load_record(sc.record)
         if sc.direction == "bidirectional" and "vertical" not in record.components:
             raise ConfigError(f"record {sc.record!r} has no vertical component: a bidirectional run needs one")
-        motion = process_record(record, sc.pga_lateral_gal * GAL if columns == "single" else GAL,
-                                ProcessingConfig(dt=self.dt))
+        processing = scenario_processing(sc)
+        motion = process_record(record, sc.pga_lateral_gal * GAL if columns == "single" else GAL, processing)
         if sc.direction == "lateral":
             motion = motion.lateral_only()
+
+        def own_record(name: str) -> GroundMotion:
+            zone_record = load_record(name)
+            if abs(zone_record.dt - record.dt) > 1e-9 * record.dt:
+                raise ConfigError(f"scenario {sc.name}: zone record {name!r} has time step {zone_record.dt:g} s, "
+                                  f"the scenario's record {sc.record!r} {record.dt:g} s: the zones' records "
+                                  f"must share one time step")
+            if sc.direction == "bidirectional" and "vertical" not in zone_record.components:
+                raise ConfigError(f"scenario {sc.name}: zone record {name!r} has no vertical component: "
+                                  f"a bidirectional run needs one")
+            own = process_record(zone_record, None, processing)
+            own = dataclasses.replace(own, acc=own.acc * motion.scale_factor, vel=own.vel * motion.scale_factor,
+                                      disp=own.disp * motion.scale_factor, scale_factor=motion.scale_factor)
+            return own.lateral_only() if sc.direction == "lateral" else own
+
+        try:
+            support = support_motion(motion, sc.excitation, span, own_record)
+        except ValueError as exc:
+            raise ConfigError(f"scenario {sc.name}: excitation {sc.excitation.model}: {exc}") from None
         arrival = {"onset": motion.arias_onset(0.05), "start": motion.record_start,
                    "time": motion.record_start + sc.arrival_time_s}[sc.arrival] + sc.arrival_offset_s
         start = arrival - sc.lead_in_s
@@ -225,21 +265,23 @@ class Simulation:
             raise ConfigError(f"scenario {sc.name}: the run would start at record time "
                               f"{start - motion.record_start:.3f} s, outside the processed motion "
                               f"(record {sc.record!r}, arrival offset {sc.arrival_offset_s:g} s)")
-        return motion.from_time(start), arrival - motion.record_start, record, motion, start
+        return start_from_rest(support, start, sc.fade_in), arrival - motion.record_start, record, motion, start
 
     def _ground_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Superposition runs: the ground sample of every step in every column, (n + 1, 3, k)
-        each for acc, vel, disp: a member's lateral column carries its x and z components,
-        its vertical column its y component; column 0 (gravity) none."""
+        """Superposition runs: the zones' ground sample of every step in every column,
+        (n + 1, 12, k) each for acc, vel, disp (zone-major, then x, y, z): a member's lateral
+        column carries its zones' x and z components, its vertical column their y component;
+        column 0 (gravity) none."""
         n, k = self.n_steps + 1, self.n_columns
-        table = np.zeros((3, n, 3, k))
-        for motion, (lat, ver) in zip(self.motions, self.layout):
-            m = min(n, motion.npts)
-            for q, series in enumerate((motion.acc, motion.vel, motion.disp)):
-                table[q, :m, 0, lat] = series[:m, 0]
-                table[q, :m, 2, lat] = series[:m, 2]
+        table = np.zeros((3, n, len(ZONES), 3, k))
+        for support, (lat, ver) in zip(self.supports, self.layout):
+            m = min(n, support.npts)
+            for q, series in enumerate(support.arrays()):
+                table[q, :m, :, 0, lat] = series[:m, :, 0]
+                table[q, :m, :, 2, lat] = series[:m, :, 2]
                 if ver is not None:
-                    table[q, :m, 1, ver] = series[:m, 1]
+                    table[q, :m, :, 1, ver] = series[:m, :, 1]
+        table = table.reshape(3, n, 3 * len(ZONES), k)
         return table[0], table[1], table[2]
 
     def member_columns(self, X: np.ndarray, member: int = 0) -> np.ndarray:
@@ -254,13 +296,19 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
     def ground_sample(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(acc, vel, disp) of the ground at step i (time i * dt), engine frame [SI]."""
+        """(acc, vel, disp) of the scenario's record at step i (time i * dt), engine frame
+        [SI], each (3,): under ``uniform`` the motion of every zone."""
         return self.motion.sample(i)
 
+    def zone_sample(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(acc, vel, disp) of every zone's ground at step i, each (4, 3) (ZONES x x, y, z)."""
+        return self.support.sample(i)
+
     def step(self, ground=None) -> StepResult:
-        """Advance one step with ground sample ``ground = (acc, vel, disp)`` at the new time
-        (default: the scenario's own motion); returns that step's results (column 0 for
-        superposition runs: gravity only)."""
+        """Advance one step with the ground sample ``ground = (acc, vel, disp)`` at the new
+        time: each the zones' (4, 3), or (3,) when the excitation is uniform (every zone
+        alike); default: the scenario's own motion.  Returns that step's results (column 0
+        for superposition runs: gravity only)."""
         acc, _, disp = self._advance(ground)
         return self._result(acc, disp)
 
@@ -277,8 +325,19 @@ class Simulation:
             self.stepper.step(self._ground[0][i], self._ground[1][i], self._ground[2][i])
             self.step_index = i
             return self.ground_sample(i)
-        acc, vel, disp = self.ground_sample(i) if ground is None else (np.asarray(g, dtype=float) for g in ground)
-        self.stepper.step(acc, vel, disp)
+        if ground is None:
+            acc, vel, disp = self.zone_sample(i)
+        else:
+            acc, vel, disp = (np.asarray(g, dtype=float) for g in ground)
+            if acc.shape == (3,) and not self.excitation.is_uniform:
+                raise ValueError(f"a (3,) ground sample moves every zone alike, but the excitation is "
+                                 f"{self.excitation.label()}: give the zones' (4, 3) samples")
+            if acc.shape == (3,):
+                acc, vel, disp = (np.broadcast_to(g, (len(ZONES), 3)) for g in (acc, vel, disp))
+            if not acc.shape == vel.shape == disp.shape == (len(ZONES), 3):
+                raise ValueError(f"ground sample: expected (acc, vel, disp) each (4, 3) by zone {ZONES} "
+                                 f"or (3,) uniform, got {acc.shape}, {vel.shape}, {disp.shape}")
+        self.stepper.step(acc.reshape(-1), vel.reshape(-1), disp.reshape(-1))
         self.step_index = i
         return acc, vel, disp
 
@@ -291,13 +350,26 @@ class Simulation:
         res = safety.wheelset_yq(Vf, Hf)
         st = self.stepper
         if self.columns != "single":
-            acc, disp = np.zeros(3), np.zeros(3)
-        md, ma = self.system.midspan_response(st.d[:, 0], st.ddd[:, 0])
-        lat, ver = self.system.ballast_relative_displacement(st.d[:, 0], np.asarray(disp, dtype=float))
-        bridge = BridgeSample(md[:3], ma[:3] + np.asarray(acc, dtype=float), float(md[3]), float(ma[3]),
-                              float(np.abs(lat).max()), float(np.abs(ver).max()))
+            acc, disp = np.zeros((len(ZONES), 3)), np.zeros((len(ZONES), 3))
+        sys_ = self.system
+        d0 = st.d[:, 0]
+        md, ma = sys_.midspan_response(d0, st.ddd[:, 0])
+        lat, ver = np.abs(sys_.ballast_relative_displacement(d0, np.asarray(disp, dtype=float)))
+        regions = np.array([[lat[m].max(initial=0.0), ver[m].max(initial=0.0)] for m in self._region_masks])
+        bridge = BridgeSample(md[:3], ma[:3] + sys_.midspan_quasi_static(acc), float(md[3]), float(ma[3]),
+                              float(lat.max()), float(ver.max()), sys_.abutment_kink(d0), regions)
         return StepResult(self.step_index, self.step_index * self.dt, V0, H0,
                           st.wheel_x(st.t), res.yq, res.syq, res.level, bridge, Vf, Hf)
+
+    def window_peaks(self) -> dict:
+        """PGA [m/s^2], PGV [m/s], PGD [m] of the scenario's processed record over the window
+        the run covers (from the start to the end of the run), per component present."""
+        m = self.processed_motion
+        i0 = int(round(self.start_record_time_s / m.dt))
+        sl = slice(i0, min(m.npts, i0 + self.n_steps + 1))
+        from ..motion import AXIS
+        return {c: {"pga": float(np.abs(m.acc[sl, AXIS[c]]).max()), "pgv": float(np.abs(m.vel[sl, AXIS[c]]).max()),
+                    "pgd": float(np.abs(m.disp[sl, AXIS[c]]).max())} for c in m.components}
 
     def contact_forces(self) -> tuple[np.ndarray, np.ndarray]:
         """V, H of every wheel in every state column: (k, cars, 4, 2) [N].
@@ -309,7 +381,7 @@ class Simulation:
 
     def initial_result(self) -> StepResult:
         """The state at t = 0 (static equilibrium) in the form of a step result."""
-        acc, _, disp = self.ground_sample(0)
+        acc, _, disp = self.zone_sample(0)
         return self._result(acc, disp, initial=True)
 
     # ------------------------------------------------------------------ batch
@@ -320,7 +392,8 @@ class Simulation:
         out = {k: np.zeros(s) for k, s in (
             ("V", (n, C, 4, 2)), ("H", (n, C, 4, 2)), ("x", (n, C, 4)), ("yq", (n, C, 4)),
             ("syq", (n, C, 4, 2)), ("lvl", (n, C, 4)), ("md", (n, 4)), ("ma", (n, 4)),
-            ("bl", (n,)), ("bv", (n,)), ("g", (n, 3, 3)), ("Vf", (n, C, 4, 2)), ("Hf", (n, C, 4, 2)))}
+            ("bl", (n,)), ("bv", (n,)), ("g", (n, 3, 3)), ("Vf", (n, C, 4, 2)), ("Hf", (n, C, 4, 2)),
+            ("kink", (n, 2, 2)), ("reg", (n, len(REGIONS), 2)))}
         t0 = _time.perf_counter()
         if self.step_index != 0:
             raise RuntimeError("run() starts from t = 0; this simulation has already been stepped")
@@ -332,7 +405,8 @@ class Simulation:
         wall = _time.perf_counter() - t0
         result = RunResult(np.arange(n) * self.dt, out["V"], out["H"], out["x"], out["yq"], out["syq"],
                            out["lvl"].astype(np.int8), out["md"], out["ma"], out["bl"], out["bv"], out["g"],
-                           out["Vf"], out["Hf"], wall_time_s=wall)
+                           out["Vf"], out["Hf"], wall_time_s=wall, abutment_kink=out["kink"],
+                           ballast_by_region=out["reg"])
         result.summary = self.summary(result)
         return result
 
@@ -344,6 +418,7 @@ class Simulation:
         out["md"][i] = [*b.midspan_displacement, b.midspan_torsion]
         out["ma"][i] = [*b.midspan_acceleration, b.midspan_torsion_acceleration]
         out["bl"][i], out["bv"][i] = b.ballast_lateral, b.ballast_vertical
+        out["kink"][i], out["reg"][i] = b.abutment_kink, b.ballast_by_region
         out["g"][i] = np.stack(self.ground_sample(i))
 
     def summary(self, r: RunResult) -> dict:
@@ -354,11 +429,17 @@ class Simulation:
         s = tracker.summary()
         V1 = r.vertical_force[:, 0, 0, :]
         ballast_max, valid = safety.linear_validity(r.ballast_lateral)
+        worst = {"car": s.car, "wheelset": s.wheelset, "time_s": s.time, "x_m": None}
+        if s.time is not None and s.car is not None:
+            i = int(round(s.time / self.dt))
+            worst["x_m"] = float(r.wheelset_x[i, s.car, s.wheelset])
+        kink = None if r.abutment_kink is None else np.abs(r.abutment_kink).max(axis=0)
+        by_region = None if r.ballast_by_region is None else r.ballast_by_region.max(axis=0)
         return {
             "scenario": sc.name,
             "record": sc.record,
-            "pga_lateral_gal": float(np.abs(self.motion.acc[:, 2]).max() / GAL),
-            "pga_vertical_gal": float(np.abs(self.motion.acc[:, 1]).max() / GAL),
+            "pga_lateral_gal": float(np.abs(self.processed_motion.acc[:, 2]).max() / GAL),
+            "pga_vertical_gal": float(np.abs(self.processed_motion.acc[:, 1]).max() / GAL),
             "direction": sc.direction,
             "speed_kmh": sc.speed_kmh,
             "cars": sc.cars,
@@ -369,7 +450,19 @@ class Simulation:
             "max_yq": float(s.max_yq),
             "level": s.level_name,
             "max_yq_per_wheelset": s.wheelset_max_yq.reshape(-1).tolist(),
-            "worst": {"car": s.car, "wheelset": s.wheelset, "time_s": s.time},
+            "worst": worst,
+            "excitation": {**self.excitation.describe(self.tb_cfg.bridge.span), "label": self.excitation.label(),
+                           "fade_in_s": self.scenario.fade_in},
+            "abutment_kink_m": None if kink is None else {
+                side: {"lateral": float(kink[j, 0]), "vertical": float(kink[j, 1])}
+                for j, side in enumerate(("left", "right"))},
+            "ballast_by_zone": None if by_region is None else {
+                region: {"max_lateral_m": float(by_region[j, 0]), "max_vertical_m": float(by_region[j, 1]),
+                         "linear_validity": bool(by_region[j, 0] < safety.BALLAST_DISPLACEMENT_LIMIT)}
+                for j, region in enumerate(REGIONS)},
+            "ground_peaks": {"processed": self.processed_motion.peaks(), "run_window": self.window_peaks()},
+            "processing": {"ormsby_corners_hz": list(self.processed_motion.corners),
+                           "baseline_order": scenario_processing(self.scenario).baseline_order},
             "max_syq": float(s.max_syq),
             "jump": bool(s.jump),
             "static_wheel_load_n": float(self.car.static_wheel_load()),
@@ -415,6 +508,16 @@ class Simulation:
                 V[first:i + 1], H[first:i + 1] = self.car.contact_forces(*states[:, :m], gravity=gravity)
                 first = i + 1
         return np.arange(n) * self.dt, V, H
+
+
+def scenario_processing(sc: ScenarioConfig) -> ProcessingConfig:
+    """How the scenario's record is processed: the record's settings (registry) with the
+    scenario's ``ormsby_corners_hz`` and ``baseline_order`` over them, at the solver step."""
+    from ..records import processing_config
+    try:
+        return processing_config(sc.record, sc.dt_s, corners=sc.ormsby_corners_hz, baseline_order=sc.baseline_order)
+    except ValueError as exc:
+        raise ConfigError(f"scenario {sc.name}: record processing: {exc}") from None
 
 
 #: scenario fields a member of a superposition run may change (its ground motion only)
