@@ -4,6 +4,16 @@
 # horizontal (CWB column used as lateral: E | N), vertical_file (separate vertical record),
 # substitute_for (the paper's record this one replaces), note (caveat shown to users).
 # Units: AT2 files are in g, the CWB file in gal; the reader converts to m/s^2.
+# processing (optional): how this record is processed, a mapping with any of the keys
+#   f1, f2, f3, f4   Ormsby (trapezoidal) band-pass corners [Hz], 0 < f1 < f2 < f3 < f4, f4 at most
+#                    the Nyquist frequency of the solver step (100 Hz at dt = 0.005 s)
+#   baseline_order   degree of the least-squares polynomial removed from the acceleration [-], 0..3
+# Yang & Wu (2002) section 5 processes its records by baseline correction and an Ormsby band-pass
+# filter (it gives no corner values). Unstated keys keep the defaults of motion.ProcessingConfig:
+# f1..f4 = 0.05, 0.1, 25, 30 Hz, baseline_order 1 - what every record below uses. The low-cut
+# corners f1, f2 set the peak ground displacement, which YQ follows under non-uniform support
+# motion (docs/records.md). Example:  processing: {f1: 0.02, f2: 0.05, baseline_order: 2}
+# Explicit options (vrbi record --corners/--baseline-order, a --processing YAML) override these.
 records:
   elcentro:
     file: ElCentro1940_NS_IELC180_PEER-PEA.AT2

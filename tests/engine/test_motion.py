@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +14,7 @@ from scipy.integrate import cumulative_trapezoid
 from vrbi_ros.engine import config
 from vrbi_ros.engine.motion import (AXIS, GroundMotion, ProcessingConfig, ormsby_gain, process_record,
                                     resample)
-from vrbi_ros.engine.records import Record, load_record
+from vrbi_ros.engine.records import Record, load_record, processing_config
 
 DT = 0.005  # solver step [s]
 X, Y, Z = 0, 1, 2
@@ -189,3 +192,51 @@ def test_motion_is_frozen():
     with pytest.raises(ValueError):
         motion.acc[0, Z] = 1.0
     assert AXIS == {"longitudinal": X, "vertical": Y, "lateral": Z}
+
+
+# --- the corners as a stated input (registry, processing_config) and what they do to PGD
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_default_processing_config_is_bit_for_bit_the_old_default():
+    """Exact answer: processing_config(name) for a bundled record is ProcessingConfig() with
+    0.05, 0.1, 25, 30 Hz, order 1, pad 60 s, dt 0.005 s, and gives identical arrays."""
+    assert ProcessingConfig() == ProcessingConfig(dt=0.005, baseline_order=1, f1=0.05, f2=0.1, f3=25.0, f4=30.0,
+                                                  pad=60.0)
+    record = load_record("tcu068")
+    old = process_record(record, pga=0.8)
+    new = process_record(record, pga=0.8, config=processing_config("tcu068"))
+    for name in ("acc", "vel", "disp", "time"):
+        np.testing.assert_array_equal(getattr(new, name), getattr(old, name))
+    assert new.corners == old.corners == (0.05, 0.1, 25.0, 30.0) and new.scale_factor == old.scale_factor
+
+
+def test_lower_low_cut_keeps_more_of_tcu068_fling():
+    """Exact answer (direction): TCU068's lateral and vertical PGD at 80 gal lateral rise strictly
+    as (f1, f2) come down from (0.2, 0.5) to (0.02, 0.05) Hz; a baseline order of 0 or 2
+    changes them (the order is used)."""
+    record = load_record("tcu068")
+    pgd = [process_record(record, pga=0.8, config=processing_config("tcu068", corners=(f1, f2, 25.0, 30.0))).pgd
+           for f1, f2 in ((0.2, 0.5), (0.1, 0.2), (0.05, 0.1), (0.02, 0.05))]
+    for axis in (Y, Z):
+        assert all(a[axis] < b[axis] for a, b in zip(pgd, pgd[1:]))
+    for order in (0, 2):
+        other = process_record(record, pga=0.8, config=processing_config("tcu068", baseline_order=order)).pgd
+        assert other[Z] != pgd[2][Z]
+
+
+def test_docs_pgd_table_is_what_the_script_measures():
+    """Exact answer: every entry of the lateral-PGD table in docs/records.md equals, to 0.1 mm,
+    what benchmarks/record_pgd_corners.py computes (80 gal, f3, f4 = 25, 30 Hz)."""
+    spec = importlib.util.spec_from_file_location("record_pgd_corners", REPO / "benchmarks" / "record_pgd_corners.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    text = (REPO / "docs" / "records.md").read_text()
+    section = text.split("### Why the low-cut corners matter", 1)[1].split("\n### ", 1)[0]
+    rows = {m[1]: [float(x) for x in m[2].split("|")]
+            for m in re.finditer(r"^\| `(\w+)` \|([\d.| ]+)\|$", section, re.M)}
+    measured = script.pgd_table(80.0)
+    assert set(rows) == set(measured) == {"elcentro", "northridge", "tcu068", "tap012"}
+    for name, values in measured.items():
+        assert rows[name] == [round(v, 1) for v in values], name

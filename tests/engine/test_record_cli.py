@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 
 from vrbi_ros.cli import main as cli
+from vrbi_ros.cli import record as record_cli
 from vrbi_ros.cli.record import CSV_HEADER
-from vrbi_ros.engine.motion import process_record
-from vrbi_ros.engine.records import load_record
+from vrbi_ros.engine import records as records_module
+from vrbi_ros.engine.motion import AXIS, ProcessingConfig, process_record
+from vrbi_ros.engine.records import ground_motions_dir, load_record
 
-JSON_KEYS = {"record", "dt_s", "npts", "duration_s", "scale_factor", "pga_gal", "pgv_mps", "pgd_m", "outputs"}
+JSON_KEYS = {"record", "dt_s", "npts", "duration_s", "scale_factor", "filter_corners_hz", "baseline_order",
+             "pga_mps2", "pga_gal", "pgv_mps", "pgd_m", "outputs"}
 
 
 @pytest.fixture(autouse=True)
@@ -109,3 +112,142 @@ def test_malformed_file_is_one_line_error(tmp_path, capsys):
     status, _, err = run(capsys, "record", "export", str(bad), "--out", str(tmp_path / "o.csv"))
     assert status == 2 and err.count("\n") == 1 and f"{bad}:5:" in err
     assert not (tmp_path / "o.csv").exists()
+
+
+# --- processing options: --corners, --baseline-order, --processing, the registry
+
+def use_registry(tmp_path, monkeypatch, processing: str) -> None:
+    """A registry whose only record, tcu068 (the bundled file), states ``processing``."""
+    path = tmp_path / "registry.yaml"
+    record = ground_motions_dir() / "ChiChi1999_TCU068_CWB_raw_U-N-E_gal.txt"
+    path.write_text(f"records:\n  tcu068:\n    file: {record}\n    description: test\n    format: cwb\n"
+                    f"    processing: {processing}\n")
+    monkeypatch.setattr(records_module, "ground_motions_dir", lambda: tmp_path)
+
+
+def export_json(capsys, tmp_path, *options) -> dict:
+    status, stdout, _ = run(capsys, "record", "export", "tcu068", "--pga", "80", "--out", str(tmp_path / "m.csv"),
+                            "--json", *options)
+    assert status == 0
+    return json.loads(stdout)
+
+
+def test_precedence_cli_over_processing_file_over_registry_over_defaults(tmp_path, capsys, monkeypatch):
+    """Exact answer, key by key (reported corners and baseline order): defaults 0.05,0.1,25,30 / 1;
+    registry 0.02,0.04 (f3, f4 default) / 2; a --processing file with f2 = 0.06 and order 3 over
+    the registry (f1 stays 0.02); --corners and --baseline-order over both."""
+    assert (export_json(capsys, tmp_path)["filter_corners_hz"], export_json(capsys, tmp_path)["baseline_order"]) \
+        == ([0.05, 0.1, 25.0, 30.0], 1)
+    use_registry(tmp_path, monkeypatch, "{f1: 0.02, f2: 0.04, baseline_order: 2}")
+    info = export_json(capsys, tmp_path)
+    assert (info["filter_corners_hz"], info["baseline_order"]) == ([0.02, 0.04, 25.0, 30.0], 2)
+    settings = tmp_path / "proc.yaml"
+    settings.write_text("f2: 0.06\nbaseline_order: 3\n")
+    info = export_json(capsys, tmp_path, "--processing", str(settings))
+    assert (info["filter_corners_hz"], info["baseline_order"]) == ([0.02, 0.06, 25.0, 30.0], 3)
+    info = export_json(capsys, tmp_path, "--processing", str(settings), "--corners", "0.1,0.2,20,24",
+                       "--baseline-order", "0")
+    assert (info["filter_corners_hz"], info["baseline_order"]) == ([0.1, 0.2, 20.0, 24.0], 0)
+    info = export_json(capsys, tmp_path, "--processing", str(settings), "--corners", "0.1,0.2,20,24")
+    assert (info["filter_corners_hz"], info["baseline_order"]) == ([0.1, 0.2, 20.0, 24.0], 3)
+
+
+def test_reported_peaks_are_those_of_the_processed_series(tmp_path, capsys):
+    """Exact answer: with --corners 0.1,0.2,20,24 --baseline-order 2, pgd_m, pgv_mps, pga_mps2 of
+    each component equal np.max(np.abs(series)) of the processed motion exactly, pga_gal =
+    pga_mps2 / 0.01, the lateral PGA is 0.8 m/s^2, and the exported disp columns peak at pgd_m
+    (10 significant digits)."""
+    info = export_json(capsys, tmp_path, "--corners", "0.1,0.2,20,24", "--baseline-order", "2")
+    config = ProcessingConfig(f1=0.1, f2=0.2, f3=20.0, f4=24.0, baseline_order=2)
+    motion = process_record(load_record("tcu068"), pga=0.8, config=config)
+    table = np.loadtxt(tmp_path / "m.csv", delimiter=",", skiprows=1)
+    assert set(info["pgd_m"]) == {"lateral", "vertical"}
+    for c in ("lateral", "vertical"):
+        k = AXIS[c]
+        assert info["pgd_m"][c] == np.max(np.abs(motion.disp[:, k]))
+        assert info["pgv_mps"][c] == np.max(np.abs(motion.vel[:, k]))
+        assert info["pga_mps2"][c] == np.max(np.abs(motion.acc[:, k]))
+        assert info["pga_gal"][c] == info["pga_mps2"][c] / 0.01
+        assert np.max(np.abs(table[:, 7 + k])) == pytest.approx(info["pgd_m"][c], rel=1e-9)
+    assert info["pga_mps2"]["lateral"] == pytest.approx(0.8, rel=1e-12)
+
+
+def test_lower_low_cut_gives_larger_pgd_for_tcu068(tmp_path, capsys):
+    """Exact answer (direction): TCU068's fling is a long-period displacement pulse, so its
+    lateral and vertical PGD at 80 gal grow as f1, f2 come down: 0.2/0.5 < 0.05/0.1 (default)
+    < 0.02/0.05 Hz; the lateral PGA stays 80 gal."""
+    pgd = {}
+    for corners in ("0.2,0.5,25,30", "0.05,0.1,25,30", "0.02,0.05,25,30"):
+        info = export_json(capsys, tmp_path, "--corners", corners)
+        assert info["pga_gal"]["lateral"] == pytest.approx(80.0, rel=1e-12)
+        pgd[corners] = info["pgd_m"]
+    high, default, low = pgd.values()
+    for c in ("lateral", "vertical"):
+        assert high[c] < default[c] < low[c]
+    assert default == export_json(capsys, tmp_path)["pgd_m"]  # the default corners, stated or not
+
+
+@pytest.mark.parametrize("option, value, words", [
+    ("--corners", "0.05,0.1,25", "expected 4 comma-separated numbers"),
+    ("--corners", "0.1,0.05,25,30", "0 < F1 < F2 < F3 < F4"),
+    ("--corners", "0.05,0.1,25,25", "0 < F1 < F2 < F3 < F4"),
+    ("--corners", "0,0.1,25,30", "0 < F1"),
+    ("--corners", "a,b,c,d", "'a,b,c,d'"),
+    ("--corners", "0.05,0.1,25,inf", "F1,F2,F3,F4"),
+    ("--baseline-order", "4", "expected an integer 0..3, got '4'"),
+    ("--baseline-order", "1.5", "expected an integer 0..3"),
+])
+def test_malformed_processing_option_is_an_argparse_error_before_any_work(tmp_path, capsys, monkeypatch,
+                                                                          option, value, words):
+    """Exact answer: SystemExit 2, stderr 'error: argument <option>: ...' naming the value, no
+    record read, no output file."""
+    monkeypatch.setattr(record_cli, "load_record", lambda *a, **k: pytest.fail("record read"))
+    out = tmp_path / "x.csv"
+    for action in ("show", "export"):
+        with pytest.raises(SystemExit) as info:
+            cli.main(["record", action, "tcu068", "--out", str(out), f"{option}={value}"])
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert f"error: argument {option}: " in err and words in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_corners_above_nyquist_of_processing_dt_named_before_reading(tmp_path, capsys, monkeypatch):
+    """Exact answer: --corners 1,2,20,30 with a --processing file's dt = 0.02 s (Nyquist 25 Hz):
+    status 2, one line naming '--corners (f4)', the Nyquist frequency and the file's key 'dt';
+    the record is never read and nothing is written."""
+    monkeypatch.setattr(record_cli, "load_record", lambda *a, **k: pytest.fail("record read"))
+    settings = tmp_path / "proc.yaml"
+    settings.write_text("dt: 0.02\nf4: 24\n")
+    out = tmp_path / "x.csv"
+    status, stdout, err = run(capsys, "record", "export", "tcu068", "--out", str(out), "--processing",
+                              str(settings), "--corners", "1,2,20,30")
+    assert status == 2 and stdout == "" and err.count("\n") == 1
+    assert "--corners (f4): Ormsby corner f4 = 30 Hz exceeds the Nyquist frequency 25 Hz" in err
+    assert f"{settings}: key 'dt'" in err
+    assert not out.exists()
+
+
+def test_help_states_the_precedence(capsys):
+    """Exact answer: 'vrbi record show --help' lists --corners F1,F2,F3,F4 and --baseline-order N
+    and states: --corners / --baseline-order > --processing YAML > registry entry > defaults."""
+    with pytest.raises(SystemExit):
+        cli.main(["record", "show", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--corners F1,F2,F3,F4" in text and "--baseline-order N" in text
+    assert ("--corners / --baseline-order > --processing YAML > the record's registry entry > defaults" in text)
+
+
+def test_list_reports_the_processing_used(tmp_path, capsys, monkeypatch):
+    """Exact answer: 'list --json' gives the defaults for the bundled records and the registry's
+    values (defaults for the rest) for a record that states some; the text line says so."""
+    status, stdout, _ = run(capsys, "record", "list", "--json")
+    assert status == 0
+    assert json.loads(stdout)["tcu068"]["processing"] == {"f1": 0.05, "f2": 0.1, "f3": 25.0, "f4": 30.0,
+                                                          "baseline_order": 1}
+    use_registry(tmp_path, monkeypatch, "{f1: 0.02, f2: 0.04}")
+    status, stdout, _ = run(capsys, "record", "list", "--json")
+    assert json.loads(stdout)["tcu068"]["processing"] == {"f1": 0.02, "f2": 0.04, "f3": 25.0, "f4": 30.0,
+                                                          "baseline_order": 1}
+    status, stdout, _ = run(capsys, "record", "list")
+    assert "processing: Ormsby corners 0.02, 0.04, 25, 30 Hz, baseline order 1" in stdout

@@ -1,12 +1,20 @@
-"""Record readers, the bundled-record registry, config_dir, and the errors on malformed files."""
+"""Record readers, the bundled-record registry, config_dir, the errors on malformed files,
+and the processing settings (registry ``processing:``, processing_config, resolve_processing)."""
 
 from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from vrbi_ros.engine import paths
-from vrbi_ros.engine.records import G, Record, RecordError, ground_motions_dir, load_record, registry
+from vrbi_ros.engine import records as records_module
+from vrbi_ros.engine.config import ConfigError
+from vrbi_ros.engine.motion import ProcessingConfig
+from vrbi_ros.engine.records import (G, Record, RecordError, RecordProcessing, ground_motions_dir, load_record,
+                                     processing_config, registry, resolve_processing)
 
 GAL = 0.01  # [m/s^2]
 GM = ground_motions_dir()
@@ -202,3 +210,132 @@ def test_config_dir_installed_layout(tmp_path, monkeypatch):
     (tmp_path / "share" / "vrbi_ros" / "config").mkdir(parents=True)
     monkeypatch.setattr(paths, "_PACKAGE_DIR", package)
     assert paths.config_dir() == tmp_path / "share" / "vrbi_ros" / "config"
+
+
+# --- processing settings: registry `processing:`, processing_config, resolve_processing
+
+TCU_FILE = GM / "ChiChi1999_TCU068_CWB_raw_U-N-E_gal.txt"
+
+
+def use_registry(tmp_path, monkeypatch, processing: str = "") -> Path:
+    """A registry with one record, tcu068 (the bundled file, by absolute path), whose entry
+    ends with ``processing`` (YAML lines, indented 4); the bundled registry is not touched."""
+    path = tmp_path / "registry.yaml"
+    path.write_text(f"records:\n  tcu068:\n    file: {TCU_FILE}\n    description: test\n    format: cwb\n{processing}")
+    monkeypatch.setattr(records_module, "ground_motions_dir", lambda: tmp_path)
+    return path
+
+
+def test_bundled_records_keep_the_default_processing():
+    """Exact answer: every bundled record, and a file path, gives ProcessingConfig() exactly
+    (no registry entry states processing, so every existing result is unchanged)."""
+    for name in ("elcentro", "northridge", "tcu068", "TAP012"):
+        assert processing_config(name) == ProcessingConfig()
+        assert registry()[name.lower()].processing == RecordProcessing()
+    assert processing_config(str(TCU_FILE)) == ProcessingConfig()
+    assert resolve_processing(TCU_FILE) == ProcessingConfig()
+
+
+def test_record_processing_bounds_are_processing_config_bounds():
+    """Exact answer: RecordProcessing's fields are ProcessingConfig's f1..f4, baseline_order,
+    with the same units and bounds."""
+    mine = {f.name: f.metadata for f in dataclasses.fields(RecordProcessing)}
+    theirs = {f.name: f.metadata for f in dataclasses.fields(ProcessingConfig)}
+    assert tuple(mine) == records_module.PROCESSING_KEYS
+    for key, meta in mine.items():
+        for item in ("unit", "gt", "ge", "lt", "le"):
+            assert meta[item] == theirs[key][item], (key, item)
+
+
+def test_registry_processing_read_back_and_overridden(tmp_path, monkeypatch):
+    """Exact answer: the registry's f1 = 0.02, f2 = 0.04, baseline_order 2 come back (f3, f4,
+    pad at their defaults); corners= and baseline_order= override them; dt is passed on."""
+    use_registry(tmp_path, monkeypatch, "    processing: {f1: 0.02, f2: 0.04, baseline_order: 2}\n")
+    assert registry()["tcu068"].processing.given() == {"f1": 0.02, "f2": 0.04, "baseline_order": 2}
+    assert processing_config("tcu068") == ProcessingConfig(f1=0.02, f2=0.04, baseline_order=2)
+    assert processing_config("TCU068", 0.0025) == ProcessingConfig(dt=0.0025, f1=0.02, f2=0.04, baseline_order=2)
+    assert processing_config("tcu068", corners=[0.1, 0.2, 20, 24]) == ProcessingConfig(
+        f1=0.1, f2=0.2, f3=20.0, f4=24.0, baseline_order=2)
+    assert processing_config("tcu068", baseline_order=0) == ProcessingConfig(f1=0.02, f2=0.04, baseline_order=0)
+    assert processing_config(str(TCU_FILE)) == ProcessingConfig()  # a file: the defaults
+    assert load_record("tcu068").npts == 18000  # the entry still reads its record
+
+
+def test_precedence_explicit_over_settings_over_registry_over_defaults(tmp_path, monkeypatch):
+    """Exact answer, key by key: f1 from corners (0.01), f2 from corners (0.03); baseline
+    order from the settings (3) over the registry (2); f3 = 20 Hz from the registry; dt from
+    the settings; pad the default. Without corners, the settings' f2 = 0.06 beats the
+    registry's 0.04 while f1 = 0.02 stays the registry's."""
+    use_registry(tmp_path, monkeypatch, "    processing: {f1: 0.02, f2: 0.04, f3: 20, f4: 24, baseline_order: 2}\n")
+    settings = tmp_path / "proc.yaml"
+    settings.write_text("f2: 0.06\nbaseline_order: 3\ndt: 0.0025\n")
+    assert resolve_processing("tcu068") == ProcessingConfig(f1=0.02, f2=0.04, f3=20.0, f4=24.0, baseline_order=2)
+    assert resolve_processing("tcu068", settings) == ProcessingConfig(
+        dt=0.0025, f1=0.02, f2=0.06, f3=20.0, f4=24.0, baseline_order=3)
+    assert resolve_processing("tcu068", settings, corners=(0.01, 0.03, 20, 22)) == ProcessingConfig(
+        dt=0.0025, f1=0.01, f2=0.03, f3=20.0, f4=22.0, baseline_order=3)
+    assert resolve_processing("tcu068", settings, baseline_order=0).baseline_order == 0
+    assert resolve_processing("tcu068", {"pad": 30}) == ProcessingConfig(
+        f1=0.02, f2=0.04, f3=20.0, f4=24.0, baseline_order=2, pad=30.0)
+
+
+@pytest.mark.parametrize("processing, key, words", [
+    ("{f5: 1.0}", "f5", ("unknown key", "known keys: baseline_order, f1, f2, f3, f4")),
+    ("{dt: 0.01}", "dt", ("unknown key",)),
+    ("{f2: 0.04}", "f2", ("f2 = 0.04 Hz is not above f1 = 0.05 Hz", "ProcessingConfig default")),
+    ("{f1: 0.2, f2: 0.1}", "f2", ("f2 = 0.1 Hz is not above f1 = 0.2 Hz", "records.tcu068.processing.f1")),
+    ("{f3: 40}", "f3", ("f3 = 40 Hz is not below f4 = 30 Hz",)),
+    ("{f3: 90, f4: 150}", "f4", ("f4 = 150 Hz exceeds the Nyquist frequency 100 Hz", "dt = 0.005 s")),
+    ("{f1: -0.1}", "f1", ("out of range", "> 0.0")),
+    ("{baseline_order: 4}", "baseline_order", ("out of range", "<= 3")),
+    ("{baseline_order: 1.5}", "baseline_order", ("expected an integer",)),
+])
+def test_bad_registry_processing_names_file_record_and_key(tmp_path, monkeypatch, processing, key, words):
+    """Exact answer: a ConfigError (a ValueError) starting '<registry>: key
+    'records.tcu068.processing.<key>'' and saying what is wrong; load_record fails alike."""
+    path = use_registry(tmp_path, monkeypatch, f"    processing: {processing}\n")
+    for call in (registry, lambda: processing_config("tcu068"), lambda: load_record("tcu068")):
+        with pytest.raises(ConfigError) as info:
+            call()
+        message = str(info.value)
+        assert message.startswith(f"{path}: key 'records.tcu068.processing.{key}'"), message
+        for word in words:
+            assert word in message, message
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"corners": [0.05, 0.1, 25]}, ("corners: expected 4 numbers", "got 3 value(s)")),
+    ({"corners": "0.05,0.1,25,30"}, ("corners: expected 4 numbers",)),
+    ({"corners": [0.1, 0.05, 25, 30]}, ("corners: expected 4 numbers f1 < f2 < f3 < f4",)),
+    ({"corners": [0.0, 0.1, 25, 30]}, ("f1 > 0",)),
+    ({"corners": [0.05, 0.1, 25, float("nan")]}, ("corners",)),
+    ({"corners": [0.05, 0.1, 90, 150]},
+     ("corners (f4): Ormsby corner f4 = 150 Hz exceeds the Nyquist frequency 100 Hz",)),
+    ({"baseline_order": 4}, ("baseline_order: expected an integer baseline order 0..3, got 4",)),
+    ({"baseline_order": 1.0}, ("baseline_order",)),
+    ({"baseline_order": True}, ("baseline_order",)),
+    ({"dt": 0.0}, ("dt: expected a positive time step [s], got 0.0",)),
+    ({"dt": 0.02}, ("dt: dt = 0.02 s puts the Nyquist frequency at 25 Hz, below the Ormsby corner f4 = 30 Hz "
+                    "(ProcessingConfig default)",)),
+])
+def test_processing_config_bad_arguments_name_the_argument(kwargs, words):
+    """Exact answer: a one-line ValueError naming the argument and what was expected."""
+    with pytest.raises(ValueError) as info:
+        processing_config("tcu068", **kwargs)
+    for word in words:
+        assert word in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_processing_config_unknown_record_and_bad_settings(tmp_path):
+    """Exact answer: RecordError naming the input and the known records; settings errors name
+    the file and key (unknown key, null, wrong type)."""
+    with pytest.raises(RecordError, match=r"unknown record 'tap003'.*elcentro, northridge, tap012, tcu068"):
+        processing_config("tap003")
+    for text, key, word in (("corner: 1\n", "corner", "unknown key"), ("f1:\n", "f1", "got None"),
+                            ("f1: slow\n", "f1", "expected a number"), ("f1: 0.2\n", "f1", "not below f2 = 0.1 Hz")):
+        settings = tmp_path / "proc.yaml"
+        settings.write_text(text)
+        with pytest.raises(ConfigError) as info:
+            resolve_processing("tcu068", settings)
+        assert str(info.value).startswith(f"{settings}: key '{key}'") and word in str(info.value)

@@ -8,11 +8,16 @@
 
 PGA is given in gal here (the edge); the engine works in m/s^2.  Output files are written to a
 temporary file beside the target and renamed over it, so none is ever left half-written.
+
+Processing (Ormsby corners, baseline order; Yang & Wu 2002 section 5), per key:
+``--corners`` / ``--baseline-order`` > ``--processing`` YAML > the record's registry entry >
+the ProcessingConfig defaults (:func:`vrbi_ros.engine.records.resolve_processing`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +25,11 @@ import numpy as np
 from vrbi_ros.cli.common import GAL, atomic_path, print_json
 from vrbi_ros.engine import config as cfg
 from vrbi_ros.engine.motion import AXIS, GroundMotion, ProcessingConfig, process_record
-from vrbi_ros.engine.records import FORMATS, UNITS, load_record, registry
+from vrbi_ros.engine.records import FORMATS, PROCESSING_KEYS, UNITS, load_record, registry, resolve_processing
 
 CSV_HEADER = "time_s,acc_x,acc_y,acc_z,vel_x,vel_y,vel_z,disp_x,disp_y,disp_z"
+PRECEDENCE = ("precedence, key by key: --corners / --baseline-order > --processing YAML > "
+              "the record's registry entry > defaults")
 
 
 def add_parser(subparsers) -> None:
@@ -45,43 +52,54 @@ def add_parser(subparsers) -> None:
         p.add_argument("--format", choices=FORMATS, dest="fmt", help="file format (default: detected)")
         p.add_argument("--horizontal", choices=("E", "N"), help="CWB column used as lateral (default E)")
         p.add_argument("--vertical", type=Path, help="separate file with the vertical component")
-        p.add_argument("--processing", type=Path, help="YAML file of processing settings (ProcessingConfig keys)")
+        p.add_argument("--processing", type=Path, help="YAML file of processing settings (ProcessingConfig keys: "
+                       "dt, baseline_order, f1, f2, f3, f4, pad); overrides the registry's, key by key")
+        p.add_argument("--corners", type=_corners, metavar="F1,F2,F3,F4",
+                       help="Ormsby band-pass corners [Hz], 0 < F1 < F2 < F3 < F4 (default 0.05,0.1,25,30); "
+                            f"{PRECEDENCE}")
+        p.add_argument("--baseline-order", type=_baseline_order, metavar="N",
+                       help="degree of the polynomial removed from the acceleration, 0..3 (default 1); "
+                            "precedence as for --corners")
         p.add_argument("--json", action="store_true", help="print a machine-readable summary")
         p.set_defaults(func=func)
 
 
 def run_list(args: argparse.Namespace) -> int:
     entries = registry()
-    if args.json:
-        print_json({name: cfg.to_mapping(e) for name, e in entries.items()})
+    if args.json:  # processing: the settings the record is processed with (registry, else defaults)
+        print_json({name: {**cfg.to_mapping(e), "processing": _processing_keys(resolve_processing(name))}
+                    for name, e in entries.items()})
         return 0
     for name, entry in entries.items():
         print(f"{name:12s} {entry.description}")
         if entry.substitute_for:
             print(f"{'':12s} substitute for {entry.substitute_for}: {entry.note}")
+        if entry.processing.given():
+            print(f"{'':12s} processing: {_processing_text(resolve_processing(name))}")
     return 0
 
 
 def run_show(args: argparse.Namespace) -> int:
-    motion, record = _motion(args)
+    motion, record, processing = _motion(args)
     figure = _figure(motion)
     with atomic_path(args.out) as tmp:
         figure.savefig(tmp, dpi=120)
-    _report(args, motion, record)
+    _report(args, motion, record, processing)
     return 0
 
 
 def run_export(args: argparse.Namespace) -> int:
-    motion, record = _motion(args)
+    motion, record, processing = _motion(args)
     table = np.column_stack([motion.time, motion.acc, motion.vel, motion.disp])
     with atomic_path(args.out) as tmp:
         np.savetxt(tmp, table, fmt="%.10g", delimiter=",", header=CSV_HEADER, comments="")
-    _report(args, motion, record)
+    _report(args, motion, record, processing)
     return 0
 
 
-def summary(motion: GroundMotion, record, outputs: list[Path]) -> dict:
-    """The machine-readable summary printed by ``--json`` (SI, PGA in gal)."""
+def summary(motion: GroundMotion, record, outputs: list[Path], processing: ProcessingConfig | None = None) -> dict:
+    """The machine-readable summary printed by ``--json`` (SI with unit suffixes, PGA also in
+    gal); peaks by component present, of the processed (and scaled) motion."""
     peaks = motion.peaks()
     return {
         "record": motion.record,
@@ -94,6 +112,8 @@ def summary(motion: GroundMotion, record, outputs: list[Path]) -> dict:
         "arias_onset_s": motion.arias_onset(),
         "scale_factor": motion.scale_factor,
         "filter_corners_hz": list(motion.corners),
+        "baseline_order": None if processing is None else processing.baseline_order,
+        "pga_mps2": {c: p["pga"] for c, p in peaks.items()},
         "pga_gal": {c: p["pga"] / GAL for c, p in peaks.items()},
         "pgv_mps": {c: p["pgv"] for c, p in peaks.items()},
         "pgd_m": {c: p["pgd"] for c, p in peaks.items()},
@@ -104,15 +124,51 @@ def summary(motion: GroundMotion, record, outputs: list[Path]) -> dict:
 # --- helpers
 
 def _motion(args: argparse.Namespace):
+    # the processing first: a bad combination of settings is reported before the record is read
+    processing = resolve_processing(args.record, args.processing, corners=args.corners,
+                                    baseline_order=args.baseline_order,
+                                    names={"corners": "--corners", "baseline_order": "--baseline-order"})
     record = load_record(args.record, fmt=args.fmt, dt=args.dt, units=args.units,
                          vertical=args.vertical, horizontal=args.horizontal)
-    processing = cfg.load(ProcessingConfig, args.processing) if args.processing else ProcessingConfig()
     pga = None if args.pga is None else args.pga * GAL
-    return process_record(record, pga=pga, config=processing), record
+    return process_record(record, pga=pga, config=processing), record, processing
 
 
-def _report(args, motion: GroundMotion, record) -> None:
-    info = summary(motion, record, [args.out])
+def _corners(text: str) -> tuple[float, float, float, float]:
+    """``--corners F1,F2,F3,F4``: four increasing positive numbers [Hz] (argparse type)."""
+    try:
+        values = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4 or not all(math.isfinite(v) for v in values) or values[0] <= 0 or not all(
+            a < b for a, b in zip(values, values[1:])):
+        raise argparse.ArgumentTypeError(f"expected 4 comma-separated numbers F1,F2,F3,F4 [Hz] with "
+                                         f"0 < F1 < F2 < F3 < F4, got {text!r}")
+    return values
+
+
+def _baseline_order(text: str) -> int:
+    """``--baseline-order N``: an integer 0..3 (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 3:
+        raise argparse.ArgumentTypeError(f"expected an integer 0..3, got {text!r}")
+    return value
+
+
+def _processing_keys(processing: ProcessingConfig) -> dict:
+    return {k: getattr(processing, k) for k in PROCESSING_KEYS}
+
+
+def _processing_text(processing: ProcessingConfig) -> str:
+    return (f"Ormsby corners {', '.join(f'{f:g}' for f in processing.corners)} Hz, "
+            f"baseline order {processing.baseline_order}")
+
+
+def _report(args, motion: GroundMotion, record, processing: ProcessingConfig) -> None:
+    info = summary(motion, record, [args.out], processing)
     if args.json:
         print_json(info)
         return
@@ -122,6 +178,7 @@ def _report(args, motion: GroundMotion, record) -> None:
         print(f"  note: {motion.note}")
     print(f"  dt {motion.dt:g} s, {motion.npts} points, {motion.duration:g} s "
           f"(record starts at {motion.record_start:g} s), scale factor {motion.scale_factor:.6g}")
+    print(f"  processing: {_processing_text(processing)}")
     for c in motion.components:
         print(f"  {c}: PGA {info['pga_gal'][c]:.2f} gal, PGV {100 * info['pgv_mps'][c]:.2f} cm/s, "
               f"PGD {100 * info['pgd_m'][c]:.2f} cm")

@@ -20,6 +20,12 @@ detected from the content unless ``fmt`` is given:
 
 A malformed file raises :class:`RecordError` naming the file, the line and what was
 expected; nothing half-read is ever returned.
+
+:func:`processing_config` gives the :class:`~vrbi_ros.engine.motion.ProcessingConfig` a
+record is processed with: a registry entry may state its own Ormsby corners and baseline
+order (``processing:``, Yang & Wu 2002 section 5), explicit arguments override them, and
+everything left unstated keeps the ProcessingConfig defaults.  :func:`resolve_processing`
+adds a layer of settings (a YAML file) between the registry and the explicit arguments.
 """
 
 from __future__ import annotations
@@ -27,10 +33,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 import re
 import types
+import typing
 from pathlib import Path
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -38,8 +46,12 @@ import yaml
 from vrbi_ros.engine.config import ConfigError, from_mapping, param
 from vrbi_ros.engine.paths import config_dir
 
-__all__ = ["G", "UNITS", "FORMATS", "RecordError", "Record", "RegistryEntry",
-           "load_record", "registry", "ground_motions_dir", "detect_format"]
+if TYPE_CHECKING:  # motion imports this module; ProcessingConfig is imported where it is used
+    from vrbi_ros.engine.motion import ProcessingConfig
+
+__all__ = ["G", "UNITS", "FORMATS", "PROCESSING_KEYS", "RecordError", "Record", "RecordProcessing",
+           "RegistryEntry", "load_record", "registry", "ground_motions_dir", "detect_format",
+           "processing_config", "resolve_processing"]
 
 #: standard gravity [m/s^2]
 G = 9.80665
@@ -48,6 +60,9 @@ UNITS = {"g": G, "gal": 0.01, "cm/s2": 0.01, "cm/s^2": 0.01, "m/s2": 1.0, "m/s^2
 FORMATS = ("at2", "cwb", "text")
 #: relative tolerance on the regularity of a time column and on agreeing time steps [-]
 DT_RTOL = 1e-2
+#: the ProcessingConfig keys a registry entry may set under ``processing:``
+PROCESSING_KEYS = ("f1", "f2", "f3", "f4", "baseline_order")
+_CORNERS = ("f1", "f2", "f3", "f4")
 
 
 class RecordError(ValueError):
@@ -118,6 +133,28 @@ class Record:
 
 
 @dataclasses.dataclass(frozen=True)
+class RecordProcessing:
+    """A bundled record's own processing settings (its registry ``processing:`` mapping).
+
+    ``None`` means "not stated": the :class:`~vrbi_ros.engine.motion.ProcessingConfig`
+    default applies (f1..f4 = 0.05, 0.1, 25, 30 Hz, baseline order 1).  The bounds are those
+    of ProcessingConfig; the order f1 < f2 < f3 < f4 and f4 below the Nyquist frequency of
+    the default solver step are checked when the registry is read.
+    """
+
+    f1: float | None = param(None, unit="Hz", gt=0.0, doc="Ormsby corner: gain 0 below")
+    f2: float | None = param(None, unit="Hz", gt=0.0, doc="Ormsby corner: gain rises linearly from f1 to 1 at f2")
+    f3: float | None = param(None, unit="Hz", gt=0.0, doc="Ormsby corner: gain 1 up to f3")
+    f4: float | None = param(None, unit="Hz", gt=0.0, doc="Ormsby corner: gain falls linearly to 0 at f4")
+    baseline_order: int | None = param(None, ge=0, le=3,
+                                       doc="order of the least-squares polynomial removed from the acceleration")
+
+    def given(self) -> dict[str, float | int]:
+        """The settings the registry states, by key (the others are None)."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+
+
+@dataclasses.dataclass(frozen=True)
 class RegistryEntry:
     """One bundled record, as listed in ``config/ground_motions/registry.yaml``."""
 
@@ -128,6 +165,8 @@ class RegistryEntry:
     vertical_file: str = param("", doc="separate vertical record, relative to config/ground_motions/ ('' = none)")
     substitute_for: str = param("", doc="the record of the paper this one stands in for ('' = none)")
     note: str = param("", doc="caveat shown with the record")
+    processing: RecordProcessing = param(RecordProcessing(), doc="Ormsby corners [Hz] and baseline order "
+                                         "of this record (unstated keys: the ProcessingConfig defaults)")
 
 
 def ground_motions_dir() -> Path:
@@ -169,12 +208,8 @@ def load_record(name_or_path: str | Path, *, fmt: str | None = None, dt: float |
     """
     path, name, note, extra = Path(name_or_path), Path(name_or_path).stem, "", {}
     if not path.is_file():
-        entries = registry()
-        key = str(name_or_path).lower()
-        if key not in entries:
-            raise RecordError(f"unknown record {str(name_or_path)!r}: no such file and not a bundled record "
-                              f"(known records: {', '.join(sorted(entries))})")
-        entry = entries[key]
+        key = _bundled_name(name_or_path)
+        entry = registry()[key]
         path, name, note = ground_motions_dir() / entry.file, key, entry.note
         fmt = fmt or (None if entry.format == "auto" else entry.format)
         horizontal = horizontal or entry.horizontal
@@ -195,6 +230,81 @@ def load_record(name_or_path: str | Path, *, fmt: str | None = None, dt: float |
     meta.update({k: v for k, v in extra.items() if v})
     return Record(name=name, source=path, dt=step, components=channels, units=file_units,
                   metadata=meta, note=note)
+
+
+def processing_config(record: str, dt: float = 0.005, *, corners=None,
+                      baseline_order=None) -> ProcessingConfig:
+    """The :class:`~vrbi_ros.engine.motion.ProcessingConfig` for a record.
+
+    Precedence, per key: ``corners`` and ``baseline_order`` > the record's registry entry
+    (``processing:`` in ``config/ground_motions/registry.yaml``) > the ProcessingConfig
+    defaults (f1..f4 = 0.05, 0.1, 25, 30 Hz, baseline order 1, pad 60 s).
+
+    Parameters
+    ----------
+    record : str
+        A bundled record name (case-insensitive; its registry settings apply) or an existing
+        file (the defaults apply); an existing file wins, as in :func:`load_record`.
+    dt : float
+        Solver time step the record is resampled to [s].
+    corners : sequence of 4 floats, optional
+        Ormsby corners (f1, f2, f3, f4) [Hz], 0 < f1 < f2 < f3 < f4 <= 0.5 / dt.
+    baseline_order : int, optional
+        Order of the least-squares polynomial removed from the acceleration (0..3).
+
+    Raises
+    ------
+    RecordError
+        Unknown record name.
+    ValueError
+        A bad argument, or a combination of settings that is not a valid ProcessingConfig
+        (corners out of order, f4 above the Nyquist frequency); the message names the
+        argument or the registry file and key each offending value came from.
+    """
+    if isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: expected a positive time step [s], got {dt!r}")
+    return _resolve(record, [({"dt": float(dt)}, lambda key: "dt")], corners, baseline_order,
+                    {"corners": "corners", "baseline_order": "baseline_order"})
+
+
+def resolve_processing(record: str | Path, settings: str | Path | Mapping | None = None, *, corners=None,
+                       baseline_order=None, names: Mapping[str, str] | None = None) -> ProcessingConfig:
+    """Like :func:`processing_config`, with a layer of ProcessingConfig settings between the
+    registry and the explicit arguments.
+
+    Precedence, per key: ``corners`` / ``baseline_order`` > ``settings`` > the record's
+    registry entry > the ProcessingConfig defaults.
+
+    Parameters
+    ----------
+    record : str or Path
+        A bundled record name or an existing file.
+    settings : path or mapping, optional
+        A YAML file (or a mapping) of ProcessingConfig keys (``dt``, ``baseline_order``,
+        ``f1``..``f4``, ``pad``); the keys it states override the registry's.
+    corners, baseline_order
+        As in :func:`processing_config`.
+    names : mapping, optional
+        How errors name ``corners`` and ``baseline_order`` (e.g. ``{"corners": "--corners"}``).
+
+    Raises
+    ------
+    RecordError, ConfigError, ValueError
+        As in :func:`processing_config`; an unknown or bad key of ``settings`` names the file
+        and the key.
+    """
+    names = {"corners": "corners", "baseline_order": "baseline_order", **(names or {})}
+    layers = []
+    if settings is not None:
+        source = "<settings>" if isinstance(settings, Mapping) else str(settings)
+        data = settings if isinstance(settings, Mapping) else _read_settings(Path(settings))
+        given = from_mapping(_settings_class(), data, source=source)
+        for key, value in data.items():  # an explicit null is an error, not "unstated"
+            if value is None:
+                raise ConfigError(f"{source}: key '{key}': expected a number, got None")
+        layers.append(({k: v for k, v in dataclasses.asdict(given).items() if v is not None},
+                       lambda key, source=source: f"{source}: key '{key}'"))
+    return _resolve(record, layers, corners, baseline_order, names)
 
 
 def detect_format(path: str | Path, lines: list[str] | None = None) -> str:
@@ -412,6 +522,123 @@ def _registry_at(path: Path) -> types.MappingProxyType:
         raise ConfigError(f"{path}: cannot read the record registry: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("records"), dict) or set(data) != {"records"}:
         raise ConfigError(f"{path}: expected a single top-level mapping 'records: {{name: entry}}'")
-    return types.MappingProxyType({
-        str(name).lower(): from_mapping(RegistryEntry, entry, source=str(path), prefix=f"records.{name}.")
-        for name, entry in data["records"].items()})
+    entries = {}
+    for name, entry in data["records"].items():
+        entries[str(name).lower()] = parsed = from_mapping(RegistryEntry, entry, source=str(path),
+                                                           prefix=f"records.{name}.")
+        # the order of the corners and f4 against the Nyquist frequency of the default solver step
+        _merge_processing([_registry_layer(path, name, parsed)])
+    return types.MappingProxyType(entries)
+
+
+# --- processing settings: defaults < registry < settings file < explicit arguments
+
+def _bundled_name(name: str | Path) -> str:
+    """The registry key of a bundled record name; RecordError listing the known ones if none."""
+    entries = registry()
+    key = str(name).lower()
+    if key not in entries:
+        raise RecordError(f"unknown record {str(name)!r}: no such file and not a bundled record "
+                          f"(known records: {', '.join(sorted(entries))})")
+    return key
+
+
+def _registry_layer(path: Path, name: str, entry: RegistryEntry):
+    return entry.processing.given(), lambda key: f"{path}: key 'records.{name}.processing.{key}'"
+
+
+def _resolve(record, layers: list, corners, baseline_order, names: Mapping[str, str]) -> ProcessingConfig:
+    """The registry layer of ``record`` (if bundled), then ``layers``, then the arguments."""
+    if not Path(record).is_file():
+        key = _bundled_name(record)
+        layers = [_registry_layer(ground_motions_dir() / "registry.yaml", key, registry()[key])] + layers
+    if corners is not None:
+        layers.append((dict(zip(_CORNERS, _check_corners(corners, names["corners"]))),
+                       lambda key: f"{names['corners']} ({key})"))
+    if baseline_order is not None:
+        layers.append(({"baseline_order": _check_order(baseline_order, names["baseline_order"])},
+                       lambda key: names["baseline_order"]))
+    return _merge_processing(layers)
+
+
+def _merge_processing(layers: list) -> ProcessingConfig:
+    """ProcessingConfig from its defaults overlaid, key by key, by ``layers``: pairs
+    ``(values, where)``, lowest precedence first, each value already checked on its own;
+    ``where(key)`` says where a value came from.  The cross-key rules (f1 < f2 < f3 < f4,
+    f4 <= 0.5 / dt) are checked on the result; an error starts with where the offending
+    value came from (the higher-precedence one of a pair) and names the other's origin."""
+    processing_class = _processing_class()
+    values = dataclasses.asdict(processing_class())
+    origin = {key: "ProcessingConfig default" for key in values}
+    rank = {key: -1 for key in values}
+    for i, (mapping, where) in enumerate(layers):
+        for key, value in mapping.items():
+            values[key], origin[key], rank[key] = value, where(key), i
+    for low, high in zip(_CORNERS, _CORNERS[1:]):
+        if not values[low] < values[high]:
+            bad, other, side = (low, high, "below") if rank[low] > rank[high] else (high, low, "above")
+            raise ConfigError(f"{origin[bad]}: Ormsby corner {bad} = {values[bad]:g} Hz is not {side} "
+                              f"{other} = {values[other]:g} Hz ({origin[other]}); the corners must satisfy "
+                              "f1 < f2 < f3 < f4")
+    nyquist = 0.5 / values["dt"]
+    if values["f4"] > nyquist:
+        if rank["dt"] > rank["f4"]:
+            raise ConfigError(f"{origin['dt']}: dt = {values['dt']:g} s puts the Nyquist frequency at "
+                              f"{nyquist:g} Hz, below the Ormsby corner f4 = {values['f4']:g} Hz ({origin['f4']})")
+        raise ConfigError(f"{origin['f4']}: Ormsby corner f4 = {values['f4']:g} Hz exceeds the Nyquist "
+                          f"frequency {nyquist:g} Hz of the solver step dt = {values['dt']:g} s ({origin['dt']})")
+    return processing_class(**values)
+
+
+def _check_corners(corners, name: str) -> tuple[float, float, float, float]:
+    expected = f"{name}: expected 4 numbers f1 < f2 < f3 < f4 [Hz], f1 > 0"
+    if isinstance(corners, (str, bytes)) or not isinstance(corners, (Sequence, np.ndarray)):
+        raise ValueError(f"{expected}, got {corners!r}")
+    if len(corners) != 4:
+        raise ValueError(f"{expected}, got {len(corners)} value(s): {list(corners)!r}")
+    if any(isinstance(c, bool) or not isinstance(c, numbers.Real) for c in corners):
+        raise ValueError(f"{expected}, got {list(corners)!r}")
+    values = tuple(float(c) for c in corners)
+    if not all(math.isfinite(c) for c in values) or values[0] <= 0 or not all(
+            a < b for a, b in zip(values, values[1:])):
+        raise ValueError(f"{expected}, got {list(values)!r}")
+    return values
+
+
+def _check_order(order, name: str) -> int:
+    field = {f.name: f for f in dataclasses.fields(_processing_class())}["baseline_order"]
+    low, high = field.metadata["ge"], field.metadata["le"]
+    if isinstance(order, bool) or not isinstance(order, numbers.Integral) or not low <= order <= high:
+        raise ValueError(f"{name}: expected an integer baseline order {low}..{high}, got {order!r}")
+    return int(order)
+
+
+def _read_settings(path: Path):
+    """The YAML mapping of a settings file (``None`` -> empty), as config.load reads it."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read configuration: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    return {} if data is None else data
+
+
+def _processing_class():
+    from vrbi_ros.engine.motion import ProcessingConfig  # motion imports this module
+    return ProcessingConfig
+
+
+@functools.cache
+def _settings_class() -> type:
+    """ProcessingConfig with every field optional (None = not stated), same units and bounds:
+    reads a partial settings file key by key, leaving the cross-key rules to the merge."""
+    processing_class = _processing_class()
+    hints = typing.get_type_hints(processing_class)
+    return dataclasses.make_dataclass(
+        "ProcessingSettings",
+        [(f.name, hints[f.name] | None, dataclasses.field(default=None, metadata=f.metadata))
+         for f in dataclasses.fields(processing_class)],
+        frozen=True)
