@@ -16,9 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import add_record_options, atomic_path, load_motion, parse_range, print_json
+from .common import (add_excitation_options, add_record_options, atomic_path, excitation_overrides, load_motion,
+                     parse_range, print_json)
 
 LINEARITY_LIMIT_M = 2.0e-3   # DS-804: ballast linear for relative horizontal displacement < 2 mm
+#: [s] fade-in of the zones' differences from the common motion (the run starts in the quiet front pad)
+FADE_IN_S = 5.0
 
 
 def add_parser(sub) -> None:
@@ -33,9 +36,20 @@ def add_parser(sub) -> None:
     p.add_argument("--bridge-only", action="store_true", help="the bare girder without tracks")
     p.add_argument("--damping", type=float, metavar="RATIO", help="material damping ratio (default config; 0 = off)")
     p.add_argument("--config", metavar="YAML", help="track-bridge configuration (default config/track_bridge.yaml)")
+    add_excitation_options(p)
     p.add_argument("--out", metavar="DIR", help="write time histories (CSV) and a plot here")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=run)
+
+
+def _excitation(args):
+    from vrbi_ros.engine.config import from_mapping
+    from vrbi_ros.engine.excitation import ExcitationConfig
+
+    over = excitation_overrides(args, None)
+    if "excitation" not in over:
+        return ExcitationConfig()
+    return from_mapping(ExcitationConfig, over["excitation"], source="command line")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,21 +66,33 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--record names one record (several only with --pga-sweep)")
     if sweep is not None and args.bridge_only:
         raise ValueError("--pga-sweep reports ballast displacements, which --bridge-only has none of")
+    from vrbi_ros.engine.excitation import start_from_rest, support_motion
+
+    excitation = _excitation(args)
     cfg = load_track_bridge_config(args.config)
     system = TrackBridgeSystem(cfg, bridge_only=args.bridge_only, damping_ratio=args.damping)
     # Read every record before any stepping: bad input fails first.
     reference_pga = None if sweep is None else float(next((p for p in sweep if p > 0), 1.0))
-    # from_time(0) re-bases the motion to start at rest (the filter leaves a small displacement
-    # and velocity at the first sample; subtracting that rigid drift loads nothing, while
-    # starting the structure at rest against a displaced ground would be a spurious jolt).
-    motions = {r: load_motion(r, args, args.pga if sweep is None else reference_pga,
-                              vertical=args.vertical).from_time(0.0) for r in records}
+    # The start from rest (excitation.start_from_rest): the common motion re-based at t = 0
+    # (the filter leaves a small displacement and velocity at the first sample; subtracting that
+    # rigid drift loads nothing, while starting the structure at rest against a displaced ground
+    # would be a spurious jolt), each zone's difference from it faded in over FADE_IN_S.
+    supports = {}
+    for r in records:
+        m = load_motion(r, args, args.pga if sweep is None else reference_pga, vertical=args.vertical)
+        own = (lambda name, m=m: load_motion(name, args, None, vertical=args.vertical).scaled_by(m.scale_factor))
+        supports[r] = start_from_rest(support_motion(m, excitation, cfg.bridge.span, own), 0.0, FADE_IN_S)
+    motions = {r: s.reference for r, s in supports.items()}
     t0 = time.perf_counter()
-    results = {r: bridge_response(system, m.acc, m.vel, m.disp, m.dt) for r, m in motions.items()}
+    results = {}
+    for r, sm in supports.items():
+        m = sm.reference
+        results[r] = (bridge_response(system, m.acc, m.vel, m.disp, m.dt) if excitation.is_uniform else
+                      bridge_response(system, *sm.arrays(), m.dt))
     wall = time.perf_counter() - t0
     out = Path(args.out) if args.out else None
     if sweep is not None:
-        return _sweep(args, system, motions, results, sweep, reference_pga, out, wall)
+        return _sweep(args, system, motions, results, sweep, reference_pga, out, wall, excitation.label())
     (name, motion), = motions.items()
     res = results[name]
     lateral_gal = float(motion.pga[2] / 0.01)
@@ -75,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         "pga_lateral_gal": lateral_gal,
         "pga_vertical_gal": float(motion.pga[1] / 0.01),
         "direction": "bidirectional" if args.vertical else "lateral",
+        "excitation": {**excitation.describe(cfg.bridge.span), "label": excitation.label()},
         "system": "bridge_only" if args.bridge_only else "track_bridge",
         "damping_ratio": system.rayleigh.ratio,
         "dt_s": motion.dt,
@@ -90,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if args.bridge_only:
         summary["peak_ballast_relative_displacement_m"] = None
     if out:
-        summary["outputs"] = _write_histories(out, name, res, motion, args.bridge_only)
+        summary["outputs"] = _write_histories(out, name, res, motion, args.bridge_only, excitation.label())
     if args.json:
         print_json(summary)
     else:
@@ -114,13 +141,14 @@ def _print_summary(s: dict) -> None:
         print(f"wrote {o}")
 
 
-def _write_histories(out: Path, name: str, res, motion, bridge_only: bool) -> list[str]:
+def _write_histories(out: Path, name: str, res, motion, bridge_only: bool, label: str) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
-    csv_path, png_path = out / f"bridge_{name}.csv", out / f"bridge_{name}.png"
+    tag = "" if label == "uniform" else "_" + label.replace(" ", "")
+    csv_path, png_path = out / f"bridge_{name}{tag}.csv", out / f"bridge_{name}{tag}.png"
     header = ["time_s", "midspan_u_m", "midspan_v_m", "midspan_w_m", "midspan_theta_rad",
               "midspan_acc_x_mps2", "midspan_acc_y_mps2", "midspan_acc_z_mps2",
               "ballast_lateral_rail_deck_m", "ballast_lateral_rail_ground_m", "ballast_vertical_m"]
@@ -148,7 +176,7 @@ def _write_histories(out: Path, name: str, res, motion, bridge_only: bool) -> li
         ax.legend(loc="upper right", fontsize=8)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time from record start [s]")
-    fig.suptitle(f"Track–bridge response to {name} (lateral PGA {motion.pga[2] / 0.01:.0f} gal)")
+    fig.suptitle(f"Track–bridge response to {name} (lateral PGA {motion.pga[2] / 0.01:.0f} gal; {label})")
     fig.tight_layout()
     with atomic_path(png_path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
@@ -156,7 +184,7 @@ def _write_histories(out: Path, name: str, res, motion, bridge_only: bool) -> li
     return [str(csv_path), str(png_path)]
 
 
-def _sweep(args, system, motions, results, sweep, reference_pga, out, wall) -> int:
+def _sweep(args, system, motions, results, sweep, reference_pga, out, wall, label: str = "uniform") -> int:
     rows = []
     for name, res in results.items():
         peak = res.peaks["peak_ballast_relative_displacement_m"]
@@ -167,6 +195,7 @@ def _sweep(args, system, motions, results, sweep, reference_pga, out, wall) -> i
                          "max_rail_ground_lateral_m": k * peak["lateral_rail_ground"],
                          "max_vertical_m": k * peak["vertical"]})
     summary = {"records": list(results), "direction": "bidirectional" if args.vertical else "lateral",
+               "excitation": label,
                "pga_gal": sweep.tolist(), "wall_time_s": wall, "linearity_limit_m": LINEARITY_LIMIT_M,
                "sweep": rows, "outputs": []}
     if out:
@@ -175,7 +204,9 @@ def _sweep(args, system, motions, results, sweep, reference_pga, out, wall) -> i
         import matplotlib.pyplot as plt
 
         out.mkdir(parents=True, exist_ok=True)
-        csv_path, png_path = out / "ballast_displacement_vs_pga.csv", out / "ballast_displacement_vs_pga.png"
+        tag = "" if label == "uniform" else "_" + label.replace(" ", "")
+        csv_path = out / f"ballast_displacement_vs_pga{tag}.csv"
+        png_path = out / f"ballast_displacement_vs_pga{tag}.png"
         with atomic_path(csv_path) as tmp:
             with open(tmp, "w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -188,7 +219,7 @@ def _sweep(args, system, motions, results, sweep, reference_pga, out, wall) -> i
         ax.axhline(2.0, color="r", ls="--", label="2 mm (DS-804)")
         ax.set_xlabel("lateral PGA [gal]")
         ax.set_ylabel("max rail–deck lateral relative displacement [mm]")
-        ax.set_title("Ballast relative displacement against PGA (cf. Yang & Wu 2002 Fig. 7)")
+        ax.set_title(f"Ballast relative displacement against PGA, {label} (cf. Yang & Wu 2002 Fig. 7)", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend()
         fig.tight_layout()

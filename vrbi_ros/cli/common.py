@@ -172,8 +172,12 @@ def load_motion(record: str, args: argparse.Namespace, pga_gal: float | None, *,
                       vertical=getattr(args, "vertical_record", None))
     if vertical and "vertical" not in rec.components:
         raise ValueError(f"record {record!r} has no vertical component; give one with --vertical-record PATH")
+    from vrbi_ros.engine.records import processing_config
+
     dt = getattr(args, "dt", None)
-    cfg = ProcessingConfig() if dt is None else ProcessingConfig(dt=dt)
+    over = excitation_overrides(args, None)
+    cfg = processing_config(record, ProcessingConfig().dt if dt is None else dt,
+                            corners=over.get("ormsby_corners_hz"), baseline_order=over.get("baseline_order"))
     motion = process_record(rec, None if pga_gal is None else gal_to_mps2(pga_gal), cfg)
     return motion if vertical else motion.lateral_only()
 

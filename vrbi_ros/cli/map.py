@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import atomic_path, parse_range, print_json
+from .common import add_excitation_options, atomic_path, excitation_overrides, parse_range, print_json
 
 DEFAULT_RECORDS = "elcentro,northridge,tcu068,tap012"
 ARGUMENTS = {"records": "--records", "speeds_kmh": "--speeds", "pga_gal": "--pga", "directions": "--directions",
@@ -61,6 +61,7 @@ def add_parser(sub) -> None:
     p.add_argument("--cars", type=int, metavar="N", help="number of cars (scenario override)")
     p.add_argument("--duration", type=float, metavar="S", help="run length [s] (scenario override; default automatic)")
     p.add_argument("--dt", type=float, metavar="S", help="time step [s] (scenario override)")
+    add_excitation_options(p)
     p.add_argument("--no-figures", action="store_true", help="write the CSV files only")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -115,7 +116,7 @@ def _scenario(args):
     sc = load_scenario(args.scenario)
     if sc.kind != "moving":
         raise ValueError(f"--scenario: {sc.name!r} is of resting cars; a safety map needs a moving train")
-    return sc.with_overrides(cars=args.cars, duration_s=args.duration, dt_s=args.dt)
+    return sc.with_overrides(cars=args.cars, duration_s=args.duration, dt_s=args.dt, **excitation_overrides(args, sc))
 
 
 # ---------------------------------------------------------------------------------- the command
@@ -294,8 +295,8 @@ def _write_outputs(out: Path, plan, maps, *, figures: bool) -> list[str]:
             offs = plan.grid.arrival_offsets_s
             env = "" if len(offs) == 1 else f", envelope over {len(offs)} arrival offsets"
             cars = f"{plan.base.cars} car{'s' if plan.base.cars > 1 else ''}"
-            title = (f"Safety map — {m.record}, {what}: {cars} ({plan.base.name}{env}); "
-                     "cf. Yang & Wu 2002 Figs. 12-17")
+            title = (f"Safety map — {m.record}, {what}, {plan.base.excitation.label()}: {cars} "
+                     f"({plan.base.name}{env}); cf. Yang & Wu 2002 Figs. 12-17")
             paths.append(safety_map(m, title, out / f"safety_map_{_stem(m.record)}_{m.direction}.png"))
     return paths
 
@@ -314,6 +315,8 @@ def _summary(plan, maps, outputs, n_cached, n_computed, n_engine_runs, info, res
     computed = [results[r.key] for r in plan.runs]
     return {
         "scenario": plan.base.name,
+        "excitation": {**plan.base.excitation.describe(_span(plan.base)),
+                       "label": plan.base.excitation.label()},
         "cars": plan.base.cars,
         "records": list(g.records),
         "directions": list(g.directions),
@@ -339,8 +342,17 @@ def _summary(plan, maps, outputs, n_cached, n_computed, n_engine_runs, info, res
     }
 
 
+def _span(base) -> float:
+    """The span [m] of the scenario's bridge (for the zones' delays)."""
+    from vrbi_ros.engine.config import load
+    from vrbi_ros.engine.studies.scenario import resolve_config_path
+    from vrbi_ros.engine.track_bridge.config import TrackBridgeConfig
+    return load(TrackBridgeConfig, resolve_config_path(base.track_bridge)).bridge.span
+
+
 def _print_summary(s: dict) -> None:
-    print(f"vrbi map: {s['scenario']} ({s['cars']} car{'s' if s['cars'] > 1 else ''}), {len(s['speeds_kmh'])} speeds x {len(s['pga_gal'])} PGA "
+    print(f"vrbi map: {s['scenario']} ({s['cars']} car{'s' if s['cars'] > 1 else ''}; {s['excitation']['label']}), "
+          f"{len(s['speeds_kmh'])} speeds x {len(s['pga_gal'])} PGA "
           f"levels x {len(s['arrival_offsets_s'])} arrival offset(s); {s['runs']} runs "
           f"({s['runs_cached']} cached, {s['runs_computed']} computed"
           + (f" in {s['engine_runs_computed']} engine runs" if s["runs_computed"] else "")

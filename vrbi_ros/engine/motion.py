@@ -195,6 +195,13 @@ class GroundMotion:
         return dataclasses.replace(self, acc=self.acc * factor, vel=self.vel * factor,
                                    disp=self.disp * factor, scale_factor=self.scale_factor * factor)
 
+    def scaled_by(self, factor: float) -> "GroundMotion":
+        """The same motion times ``factor`` [-] (acceleration, velocity, displacement)."""
+        if not math.isfinite(factor):
+            raise ValueError(f"scale factor {factor!r}: expected a finite number")
+        return dataclasses.replace(self, acc=self.acc * factor, vel=self.vel * factor, disp=self.disp * factor,
+                                   scale_factor=self.scale_factor * factor)
+
     def lateral_only(self) -> "GroundMotion":
         """The same motion without its vertical component (lateral-only runs)."""
         keep = np.ones(3)

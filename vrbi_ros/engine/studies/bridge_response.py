@@ -46,11 +46,14 @@ def bridge_response(system: TrackBridgeSystem, acc: np.ndarray, vel: np.ndarray,
     Parameters
     ----------
     acc, vel, disp : (n, 3) ground acceleration [m/s^2], velocity [m/s], displacement [m]
-        in the engine frame (x along the track, y up, z lateral).
+        in the engine frame (x along the track, y up, z lateral), every zone alike; or
+        (n, 4, 3), the motion of each zone (:data:`~vrbi_ros.engine.excitation.ZONES`).
     """
     acc, vel, disp = (np.asarray(a, dtype=float) for a in (acc, vel, disp))
-    if not (acc.shape == vel.shape == disp.shape and acc.ndim == 2 and acc.shape[1] == 3):
-        raise ValueError(f"ground motion arrays must all be (n, 3), got {acc.shape}, {vel.shape}, {disp.shape}")
+    shape_ok = acc.ndim == 2 and acc.shape[1] == 3 or acc.ndim == 3 and acc.shape[1:] == (4, 3)
+    if not (acc.shape == vel.shape == disp.shape and shape_ok):
+        raise ValueError(f"ground motion arrays must all be (n, 3) or (n, 4, 3) by zone, got "
+                         f"{acc.shape}, {vel.shape}, {disp.shape}")
     n = acc.shape[0]
     stepper = Newmark(system.M, system.C, system.K, dt,
                       f0=system.seismic_force(acc[0], vel[0], disp[0]))
@@ -63,7 +66,7 @@ def bridge_response(system: TrackBridgeSystem, acc: np.ndarray, vel: np.ndarray,
 
     def record(i: int) -> None:
         out_d[i], out_a[i] = system.midspan_response(stepper.d, stepper.a)
-        out_a[i, :3] += acc[i]
+        out_a[i, :3] += system.midspan_quasi_static(acc[i])
         lat, ver = system.ballast_relative_displacement(stepper.d, disp[i])
         if lat.size:
             lat_deck[i] = np.abs(lat[on_span]).max(initial=0.0)

@@ -40,6 +40,8 @@ def fingerprint(base: ScenarioConfig, records) -> dict:
         "track_bridge": _file_digest(resolve_config_path(base.track_bridge)),
         "vehicle": _file_digest(resolve_config_path(base.vehicle)),
         "records": {r: record_digest(r) for r in records},
+        # the zones' own records (non-uniform support motion), if any
+        "zone_records": {z.record: record_digest(z.record) for z in base.excitation.resolve(1.0) if z.record},
     }
 
 
@@ -62,6 +64,7 @@ def run_key(run, prints: dict) -> str:
         "directions": list(run.directions),
         "configs": {k: prints[k] for k in ("format", "engine", "track_bridge", "vehicle")},
         "record": prints["records"][run.scenario.record],
+        "zone_records": prints.get("zone_records", {}),
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
 
