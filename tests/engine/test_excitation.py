@@ -316,3 +316,45 @@ def test_simulate_json_reports_the_excitation_and_where(capsys):
     assert s["ballast_by_zone"]["transitions"]["linear_validity"] is False       # the kink strains the ballast
     assert -30.0 < s["worst"]["x_m"] < 100.0
     assert s["ground_peaks"]["run_window"]["lateral"]["pgd"] <= s["ground_peaks"]["processed"]["lateral"]["pgd"]
+
+
+# ------------------------------------------------------------------------- safety maps
+
+def _plan(base, factors=None, records=("tcu068", "elcentro"), speeds=(200.0,), pgas=(0.0, 8.0, 25.0)):
+    from vrbi_ros.engine.studies.map_cache import fingerprint, run_key
+    from vrbi_ros.engine.studies.maps import map_grid, plan_map
+    grid = map_grid(list(records), speeds, pgas, approach_factors=factors)
+    prints = fingerprint(base, grid.records)
+    return plan_map(base, grid, key=lambda r: run_key(r, prints))
+
+
+def test_map_cell_under_fixed_approaches_equals_a_direct_run():
+    """Exact answer (linearity): the map's value at (record, speed, PGA) under fixed-approaches,
+    from one engine run for both records, equals a direct run at that PGA, to 1e-9 relative."""
+    from vrbi_ros.engine.studies.maps import batch_runs, run_map_batch
+    base = with_excitation(moving(), FIXED)
+    plan = _plan(base)
+    (batch,) = batch_runs(plan.runs)
+    rows = {r["record"]: r for r in run_map_batch(batch)}
+    for run in plan.runs:
+        for j, p in enumerate(run.pga_gal[1:], start=1):
+            direct = Simulation(run.scenario.with_overrides(pga_lateral_gal=p, direction="lateral"),
+                                track_a=plan.track_a).run().summary["max_yq"]
+            assert rows[run.record]["max_yq"]["lateral"][j] == pytest.approx(direct, rel=1e-9), (run.record, p)
+
+
+def test_approach_factor_axis_ends_are_fixed_approaches_and_uniform():
+    """Exact answer (linearity in the approaches' factor f): the third axis at f = 0 equals
+    the fixed-approaches map and at f = 1 the uniform map, at f = 0.5 a direct run with the
+    approaches' ground at half the record, to 1e-9 relative."""
+    from vrbi_ros.engine.studies.maps import batch_runs, run_map_batch
+    plan = _plan(moving(), factors=(0.0, 0.5, 1.0), records=("tcu068",))
+    (batch,) = batch_runs(plan.runs)
+    assert batch.columns == 5
+    (row,) = run_map_batch(batch)
+    by = row["max_yq_by_approach_factor"]
+    for f, exc in ((0.0, FIXED), (1.0, ExcitationConfig()), (0.5, approach_excitation(0.5))):
+        ref_plan = _plan(with_excitation(moving(), exc), records=("tcu068",))
+        (ref,) = run_map_batch(batch_runs(ref_plan.runs)[0])
+        for d in ("lateral", "bidirectional"):
+            np.testing.assert_allclose(by[repr(f)][d], ref["max_yq"][d], rtol=1e-9, atol=1e-15)

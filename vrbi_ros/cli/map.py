@@ -32,7 +32,7 @@ from .common import add_excitation_options, atomic_path, excitation_overrides, p
 
 DEFAULT_RECORDS = "elcentro,northridge,tcu068,tap012"
 ARGUMENTS = {"records": "--records", "speeds_kmh": "--speeds", "pga_gal": "--pga", "directions": "--directions",
-             "arrival_offsets_s": "--arrival-offsets"}
+             "arrival_offsets_s": "--arrival-offsets", "approach_factors": "--approach-factor"}
 CODE_LEVELS_GAL = (8.0, 25.0)        # Taiwan seismic code: Level 3 and Level 4 zones [gal]
 
 
@@ -61,7 +61,7 @@ def add_parser(sub) -> None:
     p.add_argument("--cars", type=int, metavar="N", help="number of cars (scenario override)")
     p.add_argument("--duration", type=float, metavar="S", help="run length [s] (scenario override; default automatic)")
     p.add_argument("--dt", type=float, metavar="S", help="time step [s] (scenario override)")
-    add_excitation_options(p)
+    add_excitation_options(p, factor_range=True)
     p.add_argument("--no-figures", action="store_true", help="write the CSV files only")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -93,13 +93,27 @@ def _offsets(text: str) -> list[float]:
     return values
 
 
-def _grid(args):
+def _factor_axis(args):
+    """``--approach-factor A:B:S`` or a comma list: the factors mapped as a third axis (and
+    the option cleared, so that the base excitation is the model's own); None otherwise."""
+    text = args.approach_factor
+    if text is None or not (":" in text or "," in text):
+        return None
+    if args.approach_delay is not None or args.approach_record is not None:
+        raise ValueError("--approach-factor as a range maps the approaches' factor of --approach (uniform, "
+                         "fixed-approaches or wave-passage); --approach-delay/--approach-record take a single factor")
+    factors = parse_range(text, "--approach-factor")
+    args.approach_factor = None
+    return factors
+
+
+def _grid(args, factors=None):
     from vrbi_ros.engine.studies.maps import map_grid
 
     speeds = parse_range(args.speeds, "--speeds", allow_zero=False)
     pgas = parse_range(args.pga, "--pga")
     return map_grid(_names(args.records), speeds, pgas, [d for d in _names(args.directions) if d],
-                    _offsets(args.arrival_offsets), names=ARGUMENTS)
+                    _offsets(args.arrival_offsets), approach_factors=factors, names=ARGUMENTS)
 
 
 def _scenario(args):
@@ -126,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     from vrbi_ros.engine.studies.maps import assemble_maps, batch_runs, plan_map
 
     t0 = time.perf_counter()
-    grid = _grid(args)
+    grid = _grid(args, _factor_axis(args))
     base = _scenario(args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -269,8 +283,10 @@ def _write_outputs(out: Path, plan, maps, *, figures: bool) -> list[str]:
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     rows = []
+    axis = plan.grid.approach_factors is not None
     for m in maps:
-        grid_path = out / f"max_yq_{_stem(m.record)}_{m.direction}.csv"
+        tag = f"_approach{m.approach_factor:g}" if axis else ""
+        grid_path = out / f"max_yq_{_stem(m.record)}_{m.direction}{tag}.csv"
         with atomic_path(grid_path) as tmp, open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["speed_kmh", "pga_gal", "max_yq", "level", "governing_arrival_offset_s"])
@@ -281,14 +297,26 @@ def _write_outputs(out: Path, plan, maps, *, figures: bool) -> list[str]:
                                 f"{m.governing_offset_s[i, j]:g}"])
         paths.append(str(grid_path))
         for p, s in zip(m.pga_gal, m.allowable_speed_kmh):
-            rows.append([m.record, m.direction, f"{p:g}", "" if not np.isfinite(s) else f"{s:g}"])
+            rows.append([m.record, m.direction] + ([f"{m.approach_factor:g}"] if axis else [])
+                        + [f"{p:g}", "" if not np.isfinite(s) else f"{s:g}"])
     allow_path = out / "allowable_speed.csv"
     with atomic_path(allow_path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["record", "direction", "pga_gal", "max_allowable_speed_kmh"])
+        w.writerow(["record", "direction"] + (["approach_factor"] if axis else [])
+                   + ["pga_gal", "max_allowable_speed_kmh"])
         w.writerows(rows)
     paths.insert(0, str(allow_path))
-    if figures:
+    if figures and axis:
+        from vrbi_ros.io.map_figures import allowable_speed_curves
+        for record, direction in plan.maps:
+            curves = {f"{m.approach_factor:g}": (m.pga_gal, m.allowable_speed_kmh) for m in maps
+                      if (m.record, m.direction) == (record, direction)}
+            what = "lateral + vertical" if direction == "bidirectional" else "lateral only"
+            title = (f"Maximum allowable speed against PGA — {record}, {what}, approaches' ground motion x factor "
+                     f"({plan.base.excitation.label()} bearings)")
+            paths.append(allowable_speed_curves(curves, title, out / f"allowable_speed_{_stem(record)}_{direction}.png",
+                                                top_speed=float(plan.grid.speeds_kmh[-1])))
+    elif figures:
         from vrbi_ros.io.map_figures import safety_map
         for m in maps:
             what = "lateral + vertical" if m.direction == "bidirectional" else "lateral only"
@@ -336,7 +364,9 @@ def _summary(plan, maps, outputs, n_cached, n_computed, n_engine_runs, info, res
         "scheduler": info["scheduler"],
         "wall_time_s": wall,
         "skipped": plan.skipped,
+        "approach_factors": None if g.approach_factors is None else list(g.approach_factors),
         "maps": [{"record": m.record, "direction": m.direction, "max_yq": float(np.max(m.max_yq)),
+                  **({} if m.approach_factor is None else {"approach_factor": m.approach_factor}),
                   "allowable_speed_kmh": {f"{p:g}": _allowable_at(m, p) for p in levels}} for m in maps],
         "outputs": outputs,
     }
@@ -362,7 +392,8 @@ def _print_summary(s: dict) -> None:
     for m in s["maps"]:
         cells = "  ".join(f"{'-' if v is None else f'{v:g} km/h':>{len(f'v_allow({p} gal)')}}"
                           for p, v in m["allowable_speed_kmh"].items())
-        print(f"  {m['record']:<12} {m['direction']:<14} {m['max_yq']:>8.4f}  {cells}")
+        name = m["record"] + (f" x{m['approach_factor']:g}" if "approach_factor" in m else "")
+        print(f"  {name:<12} {m['direction']:<14} {m['max_yq']:>8.4f}  {cells}")
     for k in s["skipped"]:
         print(f"  note: {k['direction']} skipped for {k['record']}: {k['reason']}")
     for o in s["outputs"]:

@@ -112,6 +112,15 @@ class ExcitationConfig:
             return (one, one, far, far)
         return tuple(getattr(self, z) for z in ZONES)
 
+    def with_approach_factor(self, factor: float, span: float) -> "ExcitationConfig":
+        """The same model with the approaches' (both roadbed zones') factor set to ``factor``
+        [-]: the general form, the bearings as resolved, each roadbed keeping its delay and
+        record (for fixed-approaches: the record, undelayed)."""
+        zones = list(self.resolve(span))
+        for j in (0, 3):
+            zones[j] = dataclasses.replace(zones[j], factor=float(factor))
+        return ExcitationConfig(model="zones", **dict(zip(ZONES, zones)))
+
     @property
     def is_uniform(self) -> bool:
         """Every zone moves with the scenario's record, undelayed."""

@@ -91,3 +91,29 @@ def _edges(c: np.ndarray) -> np.ndarray:
 def _limits(c: np.ndarray) -> tuple[float, float]:
     """Axis limits: the grid's range (half a cell more around a lone value)."""
     return (float(c[0]), float(c[-1])) if c.size > 1 else (float(c[0]) - 0.5, float(c[0]) + 0.5)
+
+
+def allowable_speed_curves(curves: dict, title: str, path: Path, *, label: str = "approach factor",
+                           top_speed: float | None = None) -> str:
+    """Maximum allowable speed [km/h] against lateral PGA [gal], one curve per key of
+    ``curves`` ({name: (pga_gal, speeds_kmh)}; NaN where no mapped speed is safe, drawn at 0),
+    with the Taiwan code levels (8 and 25 gal)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5))
+    cmap = plt.get_cmap("viridis")
+    names = list(curves)
+    for k, name in enumerate(names):
+        p, s = (np.asarray(a, dtype=float) for a in curves[name])
+        colour = cmap(k / max(1, len(names) - 1))
+        ax.step(p, np.where(np.isfinite(s), s, 0.0), where="mid", color=colour, lw=1.6, label=f"{label} {name}")
+    for g, text in CODE_LEVELS:
+        ax.axvline(g, color="black", ls="--", lw=1)
+        ax.text(g, ax.get_ylim()[1] if top_speed is None else top_speed, f" {text}", rotation=90, va="top",
+                ha="left", fontsize=8)
+    ax.set_xlabel("lateral PGA [gal]")
+    ax.set_ylabel("maximum allowable speed [km/h] (0: none safe)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2, loc="lower left")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, Path(path))

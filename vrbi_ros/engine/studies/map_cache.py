@@ -62,6 +62,7 @@ def run_key(run, prints: dict) -> str:
         "track_a": [repr(float(x)) for x in run.track_a],
         "pga_gal": [repr(float(p)) for p in run.pga_gal],
         "directions": list(run.directions),
+        "approach_factors": None if run.approach_factors is None else [repr(float(f)) for f in run.approach_factors],
         "configs": {k: prints[k] for k in ("format", "engine", "track_bridge", "vehicle")},
         "record": prints["records"][run.scenario.record],
         "zone_records": prints.get("zone_records", {}),
@@ -87,9 +88,16 @@ class MapCache:
             data = json.loads(p.read_text())
         except (OSError, ValueError):
             return None
-        if data.get("key") != run.key or list(data.get("pga_gal", ())) != list(run.pga_gal) \
-                or set(data.get("max_yq", {})) != set(run.directions):
+        if data.get("key") != run.key or list(data.get("pga_gal", ())) != list(run.pga_gal):
             return None
+        if run.approach_factors is None:
+            if set(data.get("max_yq", {})) != set(run.directions):
+                return None
+        else:
+            by = data.get("max_yq_by_approach_factor", {})
+            if set(by) != {repr(float(f)) for f in run.approach_factors} or any(
+                    set(v) != set(run.directions) for v in by.values()):
+                return None
         return data
 
     def store(self, run, result: dict) -> Path:

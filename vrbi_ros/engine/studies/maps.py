@@ -42,12 +42,13 @@ from .. import safety
 from ..config import ConfigError
 from ..records import load_record, registry
 from .scenario import ScenarioConfig
-from .superposition import column_layout, filter_columns
+from .superposition import column_layout, filter_columns, split_column_layout
 
 DIRECTIONS = ("lateral", "bidirectional")
 #: names of the grid's fields in error messages (the CLI passes its option names instead)
 FIELD_NAMES = {"records": "records", "speeds_kmh": "speeds_kmh", "pga_gal": "pga_gal",
-               "directions": "directions", "arrival_offsets_s": "arrival_offsets_s"}
+               "directions": "directions", "arrival_offsets_s": "arrival_offsets_s",
+               "approach_factors": "approach_factors"}
 
 
 @dataclass(frozen=True)
@@ -60,10 +61,12 @@ class MapGrid:
     pga_gal: tuple[float, ...]
     directions: tuple[str, ...] = DIRECTIONS
     arrival_offsets_s: tuple[float, ...] = (0.0,)
+    #: factors [-] on the approaches' (roadbed) ground motion mapped as a third axis; None: none
+    approach_factors: tuple[float, ...] | None = None
 
 
 def map_grid(records, speeds_kmh, pga_gal, directions=DIRECTIONS, arrival_offsets_s=(0.0,), *,
-             names: dict | None = None) -> MapGrid:
+             approach_factors=None, names: dict | None = None) -> MapGrid:
     """A validated :class:`MapGrid`.
 
     Speeds must be > 0 and PGA levels >= 0, each strictly increasing; records known
@@ -100,7 +103,10 @@ def map_grid(records, speeds_kmh, pga_gal, directions=DIRECTIONS, arrival_offset
         raise ValueError(f"{n['arrival_offsets_s']}: give one or more finite offsets [s], got {offsets}")
     if len(set(offsets)) != len(offsets):
         raise ValueError(f"{n['arrival_offsets_s']}: an offset is listed twice in {offsets}")
-    return MapGrid(records, speeds, pgas, directions, tuple(sorted(offsets)))
+    factors = None
+    if approach_factors is not None:
+        factors = _increasing(approach_factors, n["approach_factors"], "-")
+    return MapGrid(records, speeds, pgas, directions, tuple(sorted(offsets)), factors)
 
 
 def _is_file(name: str) -> bool:
@@ -136,6 +142,7 @@ class MapRun:
     directions: tuple[str, ...]
     estimated_steps: int                  # for progress and scheduling (longest first)
     key: str = ""                         # cache key (:func:`.map_cache.run_key`)
+    approach_factors: tuple[float, ...] | None = None   # [-] the third axis, if mapped
 
     @property
     def record(self) -> str:
@@ -224,7 +231,8 @@ def plan_map(base: ScenarioConfig, grid: MapGrid, *, key=None, names: dict | Non
     for r in grid.records:
         for v in grid.speeds_kmh:
             for o in grid.arrival_offsets_s:
-                run = MapRun(scenario(r, v, o), track_a, grid.pga_gal, directions[r], steps(v))
+                run = MapRun(scenario(r, v, o), track_a, grid.pga_gal, directions[r], steps(v),
+                             approach_factors=grid.approach_factors)
                 runs.append(dataclasses.replace(run, key=key(run) if key else f"{r}|{v!r}|{o!r}"))
     runs.sort(key=MapRun.sort_key)
     return MapPlan(grid, base, track_a, runs, has_vertical, maps, skipped)
@@ -280,8 +288,12 @@ class MapBatch:
 
     @property
     def columns(self) -> int:
-        """State columns of the engine run (:func:`.superposition.column_layout`)."""
-        return column_layout(r.scenario.direction for r in self.runs)[0]
+        """State columns of the engine run (:func:`.superposition.column_layout`, or
+        :func:`.superposition.split_column_layout` when the approach factor is mapped)."""
+        directions = [r.scenario.direction for r in self.runs]
+        if self.runs[0].approach_factors is not None:
+            return split_column_layout(directions)[0]
+        return column_layout(directions)[0]
 
     def sort_key(self) -> tuple:
         return self.runs[0].sort_key()
@@ -295,7 +307,7 @@ def batch_runs(runs, max_columns: int = MAX_BATCH_COLUMNS) -> list[MapBatch]:
         raise ValueError(f"max_columns must be >= 3 (gravity, lateral, vertical), got {max_columns}")
     groups: dict[tuple, list[MapRun]] = {}
     for r in sorted(runs, key=MapRun.sort_key):
-        groups.setdefault((r.speed_kmh, r.track_a, r.pga_gal, r.estimated_steps), []).append(r)
+        groups.setdefault((r.speed_kmh, r.track_a, r.pga_gal, r.estimated_steps, r.approach_factors), []).append(r)
     out = []
     for group in groups.values():
         chunk = []
@@ -325,21 +337,32 @@ def run_map_batch(batch: MapBatch, *, cache: dict | None = None, progress=None) 
 
     t0, c0 = _time.perf_counter(), _time.process_time()
     runs = batch.runs
+    factors = runs[0].approach_factors
     sim = Simulation(runs[0].scenario, columns="superposition", track_a=runs[0].track_a, cache=cache,
-                     members=[r.scenario for r in runs] if len(runs) > 1 else None)
+                     members=[r.scenario for r in runs] if len(runs) > 1 else None,
+                     approach_split=factors is not None)
     t1 = _time.perf_counter()
     _, V, H = sim.run_superposition(progress=progress)
     t2 = _time.perf_counter()
     V, H = filter_columns(V, H, sim.dt, runs[0].scenario.yq_filter_hz)
     rows = []
     for j, run in enumerate(runs):
-        Vj, Hj = sim.member_columns(V, j), sim.member_columns(H, j)
-        rows.append({d: max_yq_rows(Vj, Hj, run.pga_gal, d == "bidirectional").tolist() for d in run.directions})
+        if factors is None:
+            Vj, Hj = sim.member_columns(V, j), sim.member_columns(H, j)
+            rows.append({d: max_yq_rows(Vj, Hj, run.pga_gal, d == "bidirectional").tolist() for d in run.directions})
+            continue
+        by_factor = {}
+        for f in factors:
+            Vj, Hj = sim.member_columns(V, j, f), sim.member_columns(H, j, f)
+            by_factor[repr(float(f))] = {d: max_yq_rows(Vj, Hj, run.pga_gal, d == "bidirectional").tolist()
+                                         for d in run.directions}
+        rows.append(by_factor)
     wall, cpu = _time.perf_counter() - t0, _time.process_time() - c0
     info = {"runs": len(runs), "columns": sim.n_columns, "wall_time_s": wall, "cpu_time_s": cpu,
             "build_s": t1 - t0, "steps_s": t2 - t1, "post_s": _time.perf_counter() - t2}
+    key = "max_yq" if factors is None else "max_yq_by_approach_factor"
     return [{"key": run.key, "record": run.record, "speed_kmh": run.speed_kmh,
-             "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), "max_yq": r,
+             "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), key: r,
              "steps": int(sim.n_steps), "wall_time_s": wall / len(runs), "cpu_time_s": cpu / len(runs),
              "batch": info}
             for run, r in zip(runs, rows)]
@@ -419,6 +442,7 @@ class SafetyMap:
     max_yq: np.ndarray                # (S, P) [-]
     governing_offset_s: np.ndarray    # (S, P) arrival offset giving the maximum [s]
     allowable_speed_kmh: np.ndarray   # (P,) max allowable speed [km/h], NaN where none
+    approach_factor: float | None = None   # [-] factor on the approaches' motion (third axis), if mapped
 
     @property
     def level(self) -> np.ndarray:
@@ -434,16 +458,18 @@ def assemble_maps(plan: MapPlan, results: dict[str, dict]) -> list[SafetyMap]:
     index = {(run.record, run.speed_kmh, run.arrival_offset_s): run.key for run in plan.runs}
     out = []
     for record, direction in plan.maps:
-        cube = np.empty((O, S, P))
-        for k, o in enumerate(g.arrival_offsets_s):
-            for i, v in enumerate(g.speeds_kmh):
-                res = results[index[(record, v, o)]]
-                cube[k, i] = res["max_yq"][direction]
-        env, which = envelope(cube)
-        offsets = np.asarray(g.arrival_offsets_s)[which]
-        speeds = np.asarray(g.speeds_kmh)
-        out.append(SafetyMap(record, direction, speeds, np.asarray(g.pga_gal), env, offsets,
-                             allowable_speed(speeds, env)))
+        for f in (g.approach_factors or (None,)):
+            cube = np.empty((O, S, P))
+            for k, o in enumerate(g.arrival_offsets_s):
+                for i, v in enumerate(g.speeds_kmh):
+                    res = results[index[(record, v, o)]]
+                    cube[k, i] = (res["max_yq"] if f is None else
+                                  res["max_yq_by_approach_factor"][repr(float(f))])[direction]
+            env, which = envelope(cube)
+            offsets = np.asarray(g.arrival_offsets_s)[which]
+            speeds = np.asarray(g.speeds_kmh)
+            out.append(SafetyMap(record, direction, speeds, np.asarray(g.pga_gal), env, offsets,
+                                 allowable_speed(speeds, env), f))
     return out
 
 

@@ -42,7 +42,7 @@ from ..track_bridge.config import TrackBridgeConfig
 from ..track_bridge.system import TRACK_A
 from ..vehicle import Car, Train, VehicleConfig
 from .scenario import ScenarioConfig, resolve_config_path
-from .superposition import column_layout
+from .superposition import column_layout, split_column_layout
 
 GAL = 0.01  # [m/s^2 per gal]
 #: regions of the ballast for the DS-804 check per zone: on the span, within the abutment
@@ -137,8 +137,11 @@ class Simulation:
     """
 
     def __init__(self, scenario: ScenarioConfig, *, columns: str = "single", track_a: tuple | None = None,
-                 cache: dict | None = None, members=None, build: bool = True):
+                 cache: dict | None = None, members=None, build: bool = True, approach_split: bool = False):
         self.scenario = sc = scenario
+        if approach_split and columns != "superposition":
+            raise ValueError('approach_split splits the columns of a superposition run: use columns="superposition"')
+        self.approach_split = approach_split
         tb_cfg = load(TrackBridgeConfig, resolve_config_path(sc.track_bridge))
         veh_cfg = load(VehicleConfig, resolve_config_path(sc.vehicle))
         if abs(veh_cfg.geometry.gauge - tb_cfg.rail.gauge) > 1e-9:
@@ -159,6 +162,21 @@ class Simulation:
         for m in self.members:
             _check_member(sc, m)
         aligned = [self._aligned_motion(m, columns, tb_cfg.bridge.span) for m in self.members]
+        # approach split: every member's bridge part (approaches at rest) and approaches' part
+        # (the motion at factor 1 minus that at factor 0: linear, so factor f = bridge + f approach)
+        self.approach_supports = None
+        if approach_split:
+            bridge, unit = [], []
+            for m in self.members:
+                for f, out in ((0.0, bridge), (1.0, unit)):
+                    mf = m.with_overrides(excitation=dataclasses.asdict(m.excitation.with_approach_factor(f, span)))
+                    out.append(self._aligned_motion(mf, columns, span)[0])
+            aligned = [(b,) + a[1:] for b, a in zip(bridge, aligned)]
+            self.approach_supports = tuple(
+                dataclasses.replace(b, zones=tuple(dataclasses.replace(zu, acc=zu.acc - zb.acc, vel=zu.vel - zb.vel,
+                                                                       disp=zu.disp - zb.disp)
+                                                   for zb, zu in zip(b.zones, u.zones)))
+                for b, u in zip(bridge, unit))
         self.supports = tuple(a[0] for a in aligned)
         self.support = self.supports[0]
         self.motions = tuple(sm.reference for sm in self.supports)
@@ -214,8 +232,13 @@ class Simulation:
             cache["inverse"] = StructureInverse(self.system, line, self.dt, (line.start, line.end))
             cache["inverse_dt"] = self.dt
         self.columns = columns
-        self.n_columns, self.layout = ((1, [(0, None)]) if columns == "single" else
-                                       column_layout(m.direction for m in self.members))
+        self.approach_layout = None
+        if columns == "single":
+            self.n_columns, self.layout = 1, [(0, None)]
+        elif approach_split:
+            self.n_columns, self.layout, self.approach_layout = split_column_layout(m.direction for m in self.members)
+        else:
+            self.n_columns, self.layout = column_layout(m.direction for m in self.members)
         gravity = np.zeros(self.n_columns)
         gravity[0] = 1.0
         centres = head0 + self.train.car_offsets
@@ -274,7 +297,10 @@ class Simulation:
         column 0 (gravity) none."""
         n, k = self.n_steps + 1, self.n_columns
         table = np.zeros((3, n, len(ZONES), 3, k))
-        for support, (lat, ver) in zip(self.supports, self.layout):
+        parts = list(zip(self.supports, self.layout))
+        if self.approach_split:
+            parts += list(zip(self.approach_supports, self.approach_layout))
+        for support, (lat, ver) in parts:
             m = min(n, support.npts)
             for q, series in enumerate(support.arrays()):
                 table[q, :m, :, 0, lat] = series[:m, :, 0]
@@ -284,14 +310,25 @@ class Simulation:
         table = table.reshape(3, n, 3 * len(ZONES), k)
         return table[0], table[1], table[2]
 
-    def member_columns(self, X: np.ndarray, member: int = 0) -> np.ndarray:
+    def member_columns(self, X: np.ndarray, member: int = 0, approach_factor: float | None = None) -> np.ndarray:
         """Columns (gravity, lateral, vertical) of one member from an array (n, k, ...) of a
-        superposition run: (n, 3, ...), the vertical column zero when the member has none."""
+        superposition run: (n, 3, ...), the vertical column zero when the member has none.
+        A run with ``approach_split`` combines the bridge's part and ``approach_factor`` [-]
+        times the approaches' part (required there)."""
         lat, ver = self.layout[member]
         out = np.zeros(X.shape[:1] + (3,) + X.shape[2:])
         out[:, 0], out[:, 1] = X[:, 0], X[:, lat]
         if ver is not None:
             out[:, 2] = X[:, ver]
+        if self.approach_split:
+            if approach_factor is None:
+                raise ValueError("an approach-split run needs the approach_factor to combine its columns")
+            lat_a, ver_a = self.approach_layout[member]
+            out[:, 1] += approach_factor * X[:, lat_a]
+            if ver_a is not None:
+                out[:, 2] += approach_factor * X[:, ver_a]
+        elif approach_factor is not None:
+            raise ValueError("approach_factor needs a run with approach_split=True")
         return out
 
     # ------------------------------------------------------------------ stepping

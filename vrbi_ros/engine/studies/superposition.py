@@ -35,6 +35,29 @@ def column_layout(directions) -> tuple[int, list]:
     return k, layout
 
 
+def split_column_layout(directions) -> tuple[int, list, list]:
+    """State columns of a superposition run whose members' ground motions are split into
+    the bridge's part (roadbed ground at rest) and the approaches' part (roadbed ground only),
+    so that any factor f on the approaches' motion is the combination bridge + f approach:
+    k, per member its (lateral, vertical) bridge columns and its (lateral, vertical) approach
+    columns (vertical None for a lateral-only member; one member always gets five columns,
+    gravity, lateral, vertical, approach lateral, approach vertical)."""
+    directions = list(directions)
+    if len(directions) == 1:
+        return 5, [(1, 2)], [(3, 4)]
+    layout, approach, k = [], [], 1
+    for d in directions:
+        if d == "bidirectional":
+            layout.append((k, k + 1))
+            approach.append((k + 2, k + 3))
+            k += 4
+        else:
+            layout.append((k, None))
+            approach.append((k + 1, None))
+            k += 2
+    return k, layout, approach
+
+
 def combine(V: np.ndarray, H: np.ndarray, pga_gal: float, bidirectional: bool) -> tuple[np.ndarray, np.ndarray]:
     """Forces (n, cars, 4, 2) at lateral PGA ``pga_gal`` [gal] from columns (n, 3, cars, 4, 2)."""
     w = np.array([1.0, pga_gal, pga_gal if bidirectional else 0.0])
