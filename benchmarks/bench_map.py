@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_map.py                      # per-run costs, then the full map
     .venv/bin/python benchmarks/bench_map.py --per-run            # per-run costs only, ~3 min
     .venv/bin/python benchmarks/bench_map.py --speeds 100:300:100 # a subset of the map
+    .venv/bin/python benchmarks/bench_map.py --no-per-run --approach fixed-approaches   # a non-uniform model
 
 Two parts:
 
@@ -99,6 +100,11 @@ def per_run(records, speeds, pgas) -> dict:
 def run_map(args, out_dir: Path) -> dict:
     cmd = [sys.executable, "-m", "vrbi_ros.cli.main", "map", "--records", args.records, "--speeds", args.speeds,
            "--pga", args.pga, "--workers", str(args.workers), "--out", str(out_dir), "--json"]
+    if args.directions:
+        cmd[7:7] = ["--directions", args.directions]
+    for opt, value in (("--approach", args.approach), ("--apparent-velocity", args.apparent_velocity)):
+        if value is not None:
+            cmd += [opt, str(value)]
     print("  " + " ".join(cmd[2:]), flush=True)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
@@ -117,6 +123,9 @@ def main() -> int:
     ap.add_argument("--speeds", default="20:300:5")
     ap.add_argument("--pga", default="0:80:1")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--directions", help="passed to vrbi map (default: its own, lateral,bidirectional)")
+    ap.add_argument("--approach", help="excitation model passed to vrbi map (default: uniform)")
+    ap.add_argument("--apparent-velocity", type=float, help="wave-passage apparent velocity [m/s], passed to vrbi map")
     ap.add_argument("--out", help="map output directory (default: a temporary one, removed; an existing cache "
                                   "there is cleared first)")
     g = ap.add_mutually_exclusive_group()
