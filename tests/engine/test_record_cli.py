@@ -251,3 +251,22 @@ def test_list_reports_the_processing_used(tmp_path, capsys, monkeypatch):
                                                           "baseline_order": 1}
     status, stdout, _ = run(capsys, "record", "list")
     assert "processing: Ormsby corners 0.02, 0.04, 25, 30 Hz, baseline order 1" in stdout
+
+
+def test_record_show_reports_the_window_the_train_sees(tmp_path, capsys):
+    """Exact answer: the train window's peaks are the maxima of the processed series over the
+    moving train's run (from its start to its end, as the scenario aligns the record), so they
+    never exceed the whole record's, and the window is the run's length."""
+    from vrbi_ros.engine.studies.scenario import load_scenario
+    from vrbi_ros.engine.studies.simulate import Simulation
+
+    assert cli.main(["record", "show", "elcentro", "--pga", "80", "--out", str(tmp_path / "e.png"), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    w = info["train_window"]
+    sim = Simulation(load_scenario("moving_train").with_overrides(record="elcentro", pga_lateral_gal=80.0), build=False)
+    assert w["end_s"] - w["start_s"] == pytest.approx(sim.t_end)
+    peaks = sim.window_peaks()
+    assert w["pgd_m"]["lateral"] == pytest.approx(peaks["lateral"]["pgd"], rel=1e-12)
+    assert w["pga_mps2"]["lateral"] <= info["pga_mps2"]["lateral"] + 1e-15
+    assert w["pgd_m"]["lateral"] <= info["pgd_m"]["lateral"] + 1e-15
+    assert w["start_from_record_start_s"] == pytest.approx(sim.start_record_time_s - 60.0)   # after the 60 s pad

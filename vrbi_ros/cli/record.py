@@ -167,8 +167,34 @@ def _processing_text(processing: ProcessingConfig) -> str:
             f"baseline order {processing.baseline_order}")
 
 
+def train_window(motion: GroundMotion, record_name: str, scenario: str = "moving_train") -> dict | None:
+    """The window of ``motion`` that the train of ``scenario`` sees (from the run's start to its
+    end, aligned as the scenario aligns the record) and the PGA [m/s^2, gal], PGV [m/s], PGD [m]
+    within it, per component; None for a record the scenario cannot name (a file that needs
+    --dt or --units)."""
+    from vrbi_ros.engine.motion import AXIS
+    from vrbi_ros.engine.studies.scenario import load_scenario
+    from vrbi_ros.engine.studies.simulate import Simulation
+
+    try:
+        sc = load_scenario(scenario).with_overrides(record=record_name, direction="lateral")
+        sim = Simulation(sc, build=False)
+    except (ValueError, OSError):
+        return None
+    t0 = sim.start_record_time_s
+    i0 = int(round(t0 / motion.dt))
+    sl = slice(i0, min(motion.npts, i0 + sim.n_steps + 1))
+    out = {"scenario": sc.name, "start_s": t0, "end_s": t0 + sim.t_end,
+           "start_from_record_start_s": t0 - motion.record_start}
+    for key, series in (("pga_mps2", motion.acc), ("pgv_mps", motion.vel), ("pgd_m", motion.disp)):
+        out[key] = {c: float(np.abs(series[sl, AXIS[c]]).max()) for c in motion.components}
+    out["pga_gal"] = {c: v / GAL for c, v in out["pga_mps2"].items()}
+    return out
+
+
 def _report(args, motion: GroundMotion, record, processing: ProcessingConfig) -> None:
     info = summary(motion, record, [args.out], processing)
+    info["train_window"] = train_window(motion, args.record)
     if args.json:
         print_json(info)
         return
@@ -182,6 +208,13 @@ def _report(args, motion: GroundMotion, record, processing: ProcessingConfig) ->
     for c in motion.components:
         print(f"  {c}: PGA {info['pga_gal'][c]:.2f} gal, PGV {100 * info['pgv_mps'][c]:.2f} cm/s, "
               f"PGD {100 * info['pgd_m'][c]:.2f} cm")
+    w = info["train_window"]
+    if w:
+        print(f"  the window the {w['scenario']} train sees ({w['start_from_record_start_s']:.2f} to "
+              f"{w['end_s'] - motion.record_start:.2f} s of the record):")
+        for c in motion.components:
+            print(f"    {c}: PGA {w['pga_gal'][c]:.2f} gal, PGV {100 * w['pgv_mps'][c]:.2f} cm/s, "
+                  f"PGD {100 * w['pgd_m'][c]:.2f} cm")
     print(f"  wrote {args.out}")
 
 
