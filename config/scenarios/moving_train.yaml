@@ -13,3 +13,13 @@ lead_in_s: 1.0              # [s] travel at static start before the head enters 
 after_bridge_s: 0.5         # [s] the run continues after the tail leaves the bridge
 duration_s: 0.0             # [s] 0 = automatic
 dt_s: 0.005                 # [s]
+# Ground motion by zone (docs/model.md 7.1): uniform | fixed-approaches | wave-passage | zones.
+# The general form gives each zone (left_roadbed, left_bearing, right_bearing, right_roadbed)
+# a factor [-], a delay_s [s] and optionally a record of its own, e.g.
+#   excitation: {model: zones, left_roadbed: {factor: 0.5, delay_s: 0.1}, right_roadbed: {factor: 0.5}}
+#   excitation: {model: wave-passage, apparent_velocity_m_s: 500.0}
+excitation:
+  model: uniform
+# fade_in_s: 1.0            # [s] fade-in of the zones' differences from the record (default: lead_in_s)
+# ormsby_corners_hz: [0.05, 0.1, 25.0, 30.0]   # [Hz] (default: the record's, config/ground_motions/registry.yaml)
+# baseline_order: 1         # (default: the record's)

@@ -358,3 +358,25 @@ def test_approach_factor_axis_ends_are_fixed_approaches_and_uniform():
         (ref,) = run_map_batch(batch_runs(ref_plan.runs)[0])
         for d in ("lateral", "bidirectional"):
             np.testing.assert_allclose(by[repr(f)][d], ref["max_yq"][d], rtol=1e-9, atol=1e-15)
+
+
+def test_general_form_from_a_scenario_yaml(tmp_path):
+    """The general form read from a scenario file: per-zone factors and delays resolve as
+    written, and the zones' motions are f u(t - tau) of the record's."""
+    from vrbi_ros.engine.paths import config_dir
+    text = (config_dir() / "scenarios" / "moving_train.yaml").read_text().replace(
+        "excitation:\n  model: uniform",
+        "excitation:\n  model: zones\n  left_roadbed: {factor: 0.5, delay_s: 0.1}\n  right_roadbed: {factor: 0.25}")
+    path = tmp_path / "mine.yaml"
+    path.write_text(text)
+    sc = load_scenario(path).with_overrides(cars=1)
+    zones = sc.excitation.resolve(30.0)
+    assert [z.factor for z in zones] == [0.5, 1.0, 1.0, 0.25] and zones[0].delay_s == 0.1
+    sim = Simulation(sc, build=False)
+    ref = delayed(sim.processed_motion, 0.1)
+    i0 = int(round(sim.start_record_time_s / ref.dt))
+    # after the fade: left roadbed minus left bearing = 0.5 u(t - 0.1) - u(t), exactly
+    acc, vel, disp = sim.support.arrays()
+    k = int(round(sc.fade_in / ref.dt)) + 5
+    np.testing.assert_allclose(disp[k:200, LR] - disp[k:200, LB],
+                               0.5 * ref.disp[i0 + k:i0 + 200] - sim.processed_motion.disp[i0 + k:i0 + 200], atol=1e-15)
