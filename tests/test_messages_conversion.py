@@ -60,6 +60,65 @@ def test_ground_motion_round_trip():
         assert np.array_equal(a, b)
 
 
+def test_ground_motion_uniform_leaves_the_zone_arrays_empty():
+    """Uniform excitation: no zone arrays, the same bytes as before they existed."""
+    acc, vel, disp = RNG.normal(size=(3, 3))
+    msg = M.ground_motion_to_msg(0, 0.0, acc, vel, disp)
+    assert len(msg.zone_acceleration) == len(msg.zone_velocity) == len(msg.zone_displacement) == 0
+    assert all(a.shape == (3,) for a in M.ground_motion_from_msg(msg))
+
+
+def test_ground_motion_zone_round_trip():
+    """Zone samples (4, 3) by zone in ZONES order, REP 103 per element, back exactly; the main
+    fields stay the reference motion."""
+    from vrbi_ros.engine.excitation import ZONES
+
+    acc, vel, disp = RNG.normal(size=(3, 3))
+    zones = tuple(RNG.normal(size=(len(ZONES), 3)) for _ in range(3))
+    msg = M.ground_motion_to_msg(3, 0.015, acc, vel, disp, zones)
+    assert len(msg.zone_acceleration) == len(msg.zone_velocity) == len(msg.zone_displacement) == 4
+    right_bearing = ZONES.index("right_bearing")
+    v = msg.zone_velocity[right_bearing]
+    za = zones[1][right_bearing]
+    assert (v.x, v.y, v.z) == (za[0], -za[2], za[1])
+    assert (msg.acceleration.x, msg.acceleration.y, msg.acceleration.z) == (acc[0], -acc[2], acc[1])
+    back = M.ground_motion_from_msg(msg)
+    for a, b in zip(zones, back):
+        assert b.shape == (4, 3) and np.array_equal(a, b)
+
+
+def test_ground_motion_bad_zone_arrays_name_the_field():
+    zones = tuple(np.zeros((4, 3)) for _ in range(3))
+    msg = M.ground_motion_to_msg(0, 0.0, np.zeros(3), np.zeros(3), np.zeros(3), zones)
+    msg.zone_velocity = msg.zone_velocity[:3]
+    with pytest.raises(ValueError, match="zone_velocity: expected 4 zones"):
+        M.ground_motion_from_msg(msg)
+    with pytest.raises(ValueError, match=r"zone disp: expected shape \(4, 3\)"):
+        M.ground_motion_to_msg(0, 0.0, np.zeros(3), np.zeros(3), np.zeros(3), (zones[0], zones[1], np.zeros(3)))
+
+
+def test_run_info_carries_the_excitation():
+    """RunInfo: the label and the describe() dict as JSON; run_info_excitation reads both back."""
+    import json
+
+    from vrbi_ros.engine.excitation import ExcitationConfig
+    from vrbi_ros.engine.studies.scenario import load_scenario
+
+    sc = load_scenario("moving_train").with_overrides(excitation={"model": "wave-passage",
+                                                                  "apparent_velocity_m_s": 500.0})
+    msg = M.run_info_msg("r", sc, pga_lateral_gal=80.0, pga_vertical_gal=0.0, duration_s=1.0,
+                         software_version="x", span_m=40.0)
+    assert msg.excitation == "wave-passage 500 m/s"
+    assert json.loads(msg.excitation_json) == sc.excitation.describe(40.0)
+    assert json.loads(msg.excitation_json)["zones"]["right_bearing"]["delay_s"] == pytest.approx(0.08, rel=1e-12)
+    assert M.run_info_excitation(msg) == {**sc.excitation.describe(40.0), "label": "wave-passage 500 m/s"}
+    uniform = M.run_info_msg("r", load_scenario("resting_car"), pga_lateral_gal=80.0, pga_vertical_gal=0.0,
+                             duration_s=1.0, software_version="x", span_m=40.0)
+    assert uniform.excitation == "uniform"
+    assert json.loads(uniform.excitation_json) == ExcitationConfig().describe(40.0)
+    assert M.run_info_excitation({"run_id": "old bag"}) is None
+
+
 def test_contact_forces_round_trip_and_index_order():
     cars, wheelsets = 3, 4
     V = RNG.uniform(5e4, 9e4, size=(cars, wheelsets, 2))
@@ -151,6 +210,23 @@ def test_engine_step_round_trip():
     assert np.array_equal(x, r.wheelset_x)
     b = M.bridge_state_from_msg(M.bridge_state_to_msg(r.step, r.time_s, r.bridge))
     assert np.array_equal(b.midspan_displacement, r.bridge.midspan_displacement)
+
+
+def test_engine_zone_step_through_messages():
+    """A fixed-approaches run stepped with its samples through GroundMotion gives the batch
+    engine's forces bit for bit (the from-function returns what Simulation.step takes), and a
+    uniform (3,) sample is refused."""
+    from vrbi_ros.engine.studies.scenario import load_scenario
+    from vrbi_ros.engine.studies.simulate import Simulation
+
+    sc = load_scenario("resting_car").with_overrides(duration_s=0.02, excitation={"model": "fixed-approaches"})
+    batch, graph = Simulation(sc), Simulation(sc)
+    for i in (1, 2):
+        msg = M.ground_motion_to_msg(i, i * graph.dt, *graph.ground_sample(i), graph.zone_sample(i))
+        a, b = batch.step(), graph.step(M.ground_motion_from_msg(msg))
+        assert np.array_equal(a.vertical_force, b.vertical_force) and np.array_equal(a.lateral_force, b.lateral_force)
+    with pytest.raises(ValueError, match="zones"):
+        graph.step(M.ground_motion_from_msg(M.ground_motion_to_msg(3, 3 * graph.dt, *graph.ground_sample(3))))
 
 
 # ----------------------------------------------------------------------------- sequence numbers

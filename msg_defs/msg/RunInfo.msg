@@ -11,3 +11,5 @@ float64 dt_s              # [s] integration time step
 float64 duration_s        # [s] simulated duration
 string software_version   # [-] vrbi_ros version that produced the run
 string direction          # [-] excitation direction: "lateral" or "bidirectional"
+string excitation         # [-] ground motion by zone: the model's label ("uniform", "fixed-approaches", "wave-passage 500 m/s", "zones: ...")
+string excitation_json    # [-] the model and every zone's factor [-], delay_s [s] (and own record) as JSON, zones in ZONES order

@@ -65,6 +65,10 @@ def decoded_equal(rclpy_msg, decoded, where="msg"):
         a, b = getattr(rclpy_msg, name), getattr(decoded, name)
         if hasattr(type(a), "get_fields_and_field_types"):
             decoded_equal(a, b, f"{where}.{name}")
+        elif isinstance(a, (list, tuple)) and a and hasattr(type(a[0]), "get_fields_and_field_types"):
+            assert len(a) == len(b), f"{where}.{name}: {len(a)} elements != {len(b)}"
+            for i, (ea, eb) in enumerate(zip(a, b)):            # e.g. GroundMotion.zone_acceleration
+                decoded_equal(ea, eb, f"{where}.{name}[{i}]")
         elif isinstance(a, (list, tuple)) or hasattr(a, "tolist"):
             assert list(a) == list(b), f"{where}.{name}: {list(a)[:4]} != {list(b)[:4]}"
         else:

@@ -31,7 +31,7 @@ def synthetic_run(steps: int = STEPS) -> list[tuple[str, str, dict]]:
     out = [("/vrbi/run_info", "RunInfo", dict(run_id="synthetic", scenario="moving_train", record="tcu068",
                                               pga_lateral_gal=80.0, pga_vertical_gal=0.0, speed_kmh=200.0,
                                               cars=CARS, dt_s=DT, duration_s=steps * DT, software_version="0.1.0",
-                                              direction="lateral"))]
+                                              direction="lateral", excitation="fixed-approaches"))]
     for k in range(steps):
         t = k * DT
         out.append(("/vrbi/ground_motion", "GroundMotion", dict(
@@ -140,6 +140,8 @@ def test_synthetic_run_to_rrd(tmp_path):
     assert len(texts) == 3                     # two statuses and the end of stream (chunks not in time order)
     assert sum(t.startswith("end of stream /vrbi/wheelset_safety: 60 samples") for t in texts) == 1
     assert sum(t.startswith("derailment: max YQ") for t in texts) == 2
+    info = [t for c in chunks["/run/info"] for t in c.to_record_batch().column("TextDocument:text").to_pylist()]
+    assert len(info) == 1 and "| excitation | fixed-approaches |" in info[0][0]   # the model of the run
 
 
 def test_scene_colours_and_magnification(tmp_path):

@@ -58,8 +58,13 @@ def check_against_batch(summary: dict, batch: dict) -> None:
     assert set(summary["messages_per_topic"]) == set(TOPICS)
     assert summary["max_yq"] == pytest.approx(batch["max_yq"], rel=1e-9, abs=0.0)
     assert summary["level"] == batch["level"]
-    assert summary["worst"]["car"] == batch["worst"]["car"]
-    assert summary["worst"]["wheelset"] == batch["worst"]["wheelset"]
+    worst = (summary["worst"]["car"], summary["worst"]["wheelset"])
+    if worst != (batch["worst"]["car"], batch["worst"]["wheelset"]):
+        # a tie within the last digits (the resting car's wheelsets 1 and 4 are symmetric: their maxima
+        # differ by ~1e-13 relative, and the BLAS thread count decides which is the larger)
+        per_car = len(batch["max_yq_per_wheelset"]) // batch["cars"]
+        assert batch["max_yq_per_wheelset"][worst[0] * per_car + worst[1]] == pytest.approx(
+            batch["max_yq"], rel=1e-9, abs=0.0), (worst, batch["worst"])
     assert summary["worst"]["time_s"] == pytest.approx(batch["worst"]["time_s"], abs=1e-9)
     assert summary["linear_validity"] == batch["linear_validity"]
     assert summary["max_ballast_relative_displacement_m"] == pytest.approx(
@@ -87,6 +92,52 @@ def test_multi_process_run_matches_the_batch_run(tmp_path):
     check_against_batch(summary, batch_summary("moving_train", cars=1, duration_s=0.5))
     assert all(summary["nodes"][n] == "exit status 0" for n in CORE_NODES), summary["nodes"]
     check_outputs(summary, bag, rrd)
+
+
+@pytest.mark.parametrize("mode", ["multi-process", "single-process"])
+def test_fixed_approaches_run_matches_the_batch_run(tmp_path, mode):
+    """--approach fixed-approaches through the graph: the batch engine's numbers for the same
+    excitation (they differ from the uniform run's, so the zones did arrive), and the RunInfo
+    the graph published says fixed-approaches.  Single process: the bag also holds that RunInfo
+    and every GroundMotion with its 4 zone samples, equal to the engine's (in multi-process mode
+    the recorder may, rarely, not discover a node's writers before the run is over - see the
+    report of the change - so the bag is checked where discovery is in-process)."""
+    import json as json_
+
+    import numpy as np
+
+    from vrbi_ros.engine.frames import engine_to_rep103
+    from vrbi_ros.io.mcap_io import BagReader
+
+    bag, rrd = tmp_path / "zones.mcap", tmp_path / "zones.rrd"
+    extra = ["--single-process"] if mode == "single-process" else []
+    proc = launch(["moving_train", "--cars", 1, "--duration", 0.5, "--max-speed", "--json", *extra,
+                   "--approach", "fixed-approaches", "--bag", bag, "--rrd", rrd], tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads(proc.stdout)
+    assert summary["mode"] == mode
+    sc = load_scenario("moving_train").with_overrides(cars=1, duration_s=0.5, excitation={"model": "fixed-approaches"})
+    batch = Simulation(sc).run().summary
+    check_against_batch(summary, batch)
+    uniform = batch_summary("moving_train", cars=1, duration_s=0.5)
+    assert abs(batch["max_yq"] - uniform["max_yq"]) > 1e-3 * uniform["max_yq"]
+    described = {k: v for k, v in batch["excitation"].items() if k != "fade_in_s"}
+    assert summary["excitation"] == batch["excitation"]             # as `vrbi simulate --json` gives it
+    assert summary["run_info_excitation"] == described and described["label"] == "fixed-approaches"
+    check_outputs(summary, bag, rrd)
+    if mode == "single-process" and summary["bag"] is not None:
+        reader = BagReader(bag)
+        infos = [m for _, m in reader.decoded_messages("/vrbi/run_info")]
+        assert len(infos) == 1 and infos[0].excitation == "fixed-approaches"
+        assert {**json_.loads(infos[0].excitation_json), "label": "fixed-approaches"} == described
+        sim = Simulation(sc)
+        motion = [m for _, m in reader.decoded_messages("/vrbi/ground_motion")]
+        assert [m.seq for m in motion] == list(range(batch["steps"] + 1))
+        for m in motion:
+            zones = [[(v.x, v.y, v.z) for v in getattr(m, f"zone_{q}")] for q in ("acceleration", "velocity",
+                                                                                   "displacement")]
+            for got, want in zip(zones, sim.zone_sample(m.seq)):
+                assert np.array_equal(engine_to_rep103(want), np.array(got))    # REP 103, zone by zone
 
 
 def test_single_process_run_matches_the_batch_run(tmp_path):

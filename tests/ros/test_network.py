@@ -136,6 +136,7 @@ def test_monitor_on_another_host_receives_every_status_change(namespaces):
     assert rrc == 0 and remote == local, rerr[-2000:]
     assert remote[-1]["max_yq"] == pytest.approx(summary["max_yq"], rel=1e-12)
     assert remote[-1]["level"] == summary["level"]
+    assert {r["excitation"] for r in remote} == {"uniform"}          # RunInfo's model, on every status
 
 
 def test_local_network_is_not_seen_from_another_host(namespaces, other_ros_domain_id):

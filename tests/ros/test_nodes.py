@@ -131,6 +131,45 @@ def test_publisher_window_waits_for_the_solver(harness):
             assert np.array_equal(a, b)
 
 
+def test_publisher_streams_the_zones_of_a_launch_plan(harness, tmp_path, monkeypatch):
+    """The parameters `vrbi launch` writes for --approach wave-passage --apparent-velocity 500
+    --corners --baseline-order give the publisher the scenario `vrbi simulate` builds from the
+    same options (equal ScenarioConfig), and it streams every zone's motion
+    (Simulation.zone_sample, exactly) beside the record's, with RunInfo naming the model."""
+    import json
+
+    from vrbi_ros.cli.launch import _plan
+    from vrbi_ros.cli.main import build_parser
+    from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher
+
+    monkeypatch.chdir(tmp_path)
+    args = build_parser().parse_args(["launch", "resting_car", "--duration", "0.05", "--max-speed", "--no-bag",
+                                      "--no-rrd", "--approach", "wave-passage", "--apparent-velocity", "500",
+                                      "--corners", "0.08,0.15,20,25", "--baseline-order", "1"])
+    plan = _plan(args)
+    assert plan.params["ormsby_corners_hz"] == [0.08, 0.15, 20.0, 25.0] and plan.params["baseline_order"] == 1
+    samples = harness.listen(GroundMotion, Q.GROUND_MOTION)
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    info = harness.listen(RunInfo, Q.RUN_INFO, Q.LATCHED_QOS)
+    pub = harness.add(GroundMotionPublisher, **plan.params)
+    assert pub.sim.scenario == plan.scenario
+    assert pub.sim.scenario.excitation.model == "wave-passage" and pub.sim.scenario.baseline_order == 1
+    assert harness.spin_until(lambda: eos and info and len(samples) >= 11)
+    assert [m.seq for m in samples] == list(range(11))
+    assert info[0].excitation == "wave-passage 500 m/s"
+    span = pub.sim.tb_cfg.bridge.span
+    assert json.loads(info[0].excitation_json) == plan.scenario.excitation.describe(span)
+    sim = Simulation(plan.scenario)
+    for m in samples:
+        assert len(m.zone_acceleration) == len(m.zone_velocity) == len(m.zone_displacement) == 4
+        for a, b in zip(M.ground_motion_from_msg(m), sim.zone_sample(m.seq)):
+            assert a.shape == (4, 3) and np.array_equal(a, b)
+        main = (M.vector3_to_engine(m.acceleration), M.vector3_to_engine(m.velocity),
+                M.vector3_to_engine(m.displacement))
+        for a, b in zip(main, sim.ground_sample(m.seq)):
+            assert np.array_equal(a, b)
+
+
 def test_publisher_rate_paces_the_stream(harness):
     """rate 1, no flow control: 0.3 s of samples take at least 0.3 s of wall time."""
     from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher

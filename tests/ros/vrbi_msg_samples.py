@@ -46,7 +46,12 @@ def ground_motion(seq: int = 41) -> GroundMotion:
         seq=seq, stamp=stamp_of(t), time_s=t,
         acceleration=Vector3(x=0.125 + seq, y=-2.5, z=9.80665e-1),
         velocity=Vector3(x=-0.0625, y=0.3125, z=-1e-3),
-        displacement=Vector3(x=1e-4, y=-0.04375, z=7.5e-3))
+        displacement=Vector3(x=1e-4, y=-0.04375, z=7.5e-3),
+        # one Vector3 per ground zone (left roadbed, left bearing, right bearing, right roadbed)
+        zone_acceleration=[Vector3(x=0.0, y=0.0, z=0.0), Vector3(x=0.125 + seq, y=-2.5, z=9.80665e-1),
+                           Vector3(x=0.25, y=-1.25, z=0.5 + 0.001 * seq), Vector3(x=0.0, y=1e-300, z=-7.0)],
+        zone_velocity=[Vector3(x=0.0625 * z, y=-0.3125 * z, z=1e-3 * z) for z in range(4)],
+        zone_displacement=[Vector3(x=1e-4 * z, y=0.04375, z=-7.5e-3 * z - seq) for z in range(4)])
 
 
 def contact_forces() -> ContactForces:
@@ -101,7 +106,13 @@ def run_info() -> RunInfo:
     return RunInfo(
         run_id="0f3c9a", scenario="shinkansen_box_girder", record="kobe_jma_1995",
         pga_lateral_gal=818.0, pga_vertical_gal=332.5, speed_kmh=270.0, cars=CARS,
-        dt_s=5e-4, duration_s=20.0, software_version="0.1.0", direction="bidirectional")
+        dt_s=5e-4, duration_s=20.0, software_version="0.1.0", direction="bidirectional",
+        excitation="wave-passage 500 m/s",
+        excitation_json='{"model": "wave-passage", "apparent_velocity_m_s": 500.0, "zones": {'
+                        '"left_roadbed": {"factor": 1.0, "delay_s": 0.0}, '
+                        '"left_bearing": {"factor": 1.0, "delay_s": 0.0}, '
+                        '"right_bearing": {"factor": 1.0, "delay_s": 0.08}, '
+                        '"right_roadbed": {"factor": 1.0, "delay_s": 0.08}}}')
 
 
 def end_of_stream() -> EndOfStream:

@@ -2,7 +2,15 @@
 
     vrbi launch [SCENARIO] [--rate R | --max-speed] [--single-process] [--bag PATH] [--rrd PATH]
                 [--serve-rerun] [--json] [--record ...] [--pga ...] [--vertical] [--speed ...]
-                [--cars ...] [--duration ...]
+                [--cars ...] [--duration ...] [--approach MODEL] [--apparent-velocity M_S]
+                [--approach-factor F] [--approach-delay S] [--approach-record R]
+                [--corners F1,F2,F3,F4] [--baseline-order N]
+
+The ground motion by zone (``--approach`` ...) and the record processing options are those of
+``vrbi simulate`` and give the same physics: the nodes get the resolved excitation as the
+``excitation`` parameter (JSON), the processing as ``ormsby_corners_hz`` / ``baseline_order``
+/ ``fade_in_s`` when the scenario sets them, and the ground-motion publisher sends every
+zone's motion (non-uniform excitations) for the solver to step with.
 
 The scenario and its overrides are checked first (an error names the field; no node starts).
 Then, by default, every node runs as its own process (``python -m vrbi_ros.nodes.<node>``, one
@@ -49,7 +57,7 @@ from pathlib import Path
 
 import yaml
 
-from .common import add_scenario_overrides, print_json
+from .common import add_excitation_options, add_scenario_overrides, print_json
 from .network import add_network_options, apply_network_options
 
 #: BLAS thread pools, one thread per node process unless set: the graph runs several busy
@@ -100,6 +108,7 @@ def add_parser(sub) -> None:
                    help="address the Rerun server and web viewer bind (default 127.0.0.1: this machine only)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     add_scenario_overrides(p, record_help="ground-motion record (bundled name or file)")
+    add_excitation_options(p)
     p.add_argument("--window", type=int, default=32, metavar="N",
                    help="flow control: samples in flight ahead of the solver (default 32)")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
@@ -151,6 +160,7 @@ class Plan:
 def _plan(args) -> Plan:
     from vrbi_ros.engine.records import load_record
     from vrbi_ros.io.messages import make_run_id
+    from vrbi_ros.nodes import excitation_parameter
 
     from .simulate import _scenario
 
@@ -161,7 +171,8 @@ def _plan(args) -> Plan:
     if args.duration is not None and not args.duration >= 0:
         raise ValueError(f"--duration must be >= 0 s, got {args.duration}")
     args.pga_sweep = None
-    sc = _scenario(args)                                   # the field is named in any error
+    sc = _scenario(args)                                   # the field is named in any error (with the
+                                                           # --approach options: excitation_overrides)
     record = load_record(sc.record)                        # a bad record fails here, not in a node
     if sc.direction == "bidirectional" and "vertical" not in record.components:
         raise ValueError(f"record {sc.record!r} has no vertical component: --vertical needs one")
@@ -193,9 +204,16 @@ def _plan(args) -> Plan:
         "scenario": scenario_arg, "record": record_arg, "pga_lateral_gal": float(sc.pga_lateral_gal),
         "direction": sc.direction, "speed_kmh": float(sc.speed_kmh), "cars": int(sc.cars),
         "duration_s": float(sc.duration_s),
+        "excitation": excitation_parameter(sc.excitation),
         "yq_filter_hz": float(sc.yq_filter_hz),      # for the monitor
         "run_id": run_id, "rate": rate, "window": int(args.window),
     }
+    if sc.fade_in_s is not None:                     # processing, only when the scenario sets it
+        plan.params["fade_in_s"] = float(sc.fade_in_s)
+    if sc.ormsby_corners_hz is not None:
+        plan.params["ormsby_corners_hz"] = [float(c) for c in sc.ormsby_corners_hz]
+    if sc.baseline_order is not None:
+        plan.params["baseline_order"] = int(sc.baseline_order)
     if plan.bag:
         plan.params["bag_path"] = plan.bag
     if "rerun_logger" in names:
@@ -587,8 +605,11 @@ def _judge(observer) -> Outcome:
 def _summary(plan: Plan, observer, outcome: Outcome, wall: float) -> dict:
     from vrbi_ros.engine.safety import level_name
 
+    from vrbi_ros.io.messages import run_info_excitation
+
     sc = plan.scenario
     s = observer.status if observer is not None else None
+    info = observer.run_info if observer is not None else None
     ballast, valid = observer.validity() if observer is not None else (0.0, True)
     tallies = observer.tallies if observer is not None else {}
     counts = observer.counts if observer is not None else {}
@@ -601,6 +622,9 @@ def _summary(plan: Plan, observer, outcome: Outcome, wall: float) -> dict:
         "run_id": plan.run_id,
         "scenario": sc.name, "record": sc.record, "pga_lateral_gal": sc.pga_lateral_gal,
         "direction": sc.direction, "speed_kmh": sc.speed_kmh, "cars": sc.cars, "dt_s": sc.dt_s,
+        "excitation": _excitation_summary(sc),
+        # what the graph's RunInfo said (the solver refuses a RunInfo that differs from its scenario)
+        "run_info_excitation": run_info_excitation(info) if info is not None else None,
         "mode": plan.mode, "rate": plan.rate if plan.rate > 0 else "max-speed",
         "ok": outcome.exit_code == 0, "error": outcome.error or None,
         "end_reason": observer.end_reason if observer is not None else None,
@@ -624,6 +648,17 @@ def _summary(plan: Plan, observer, outcome: Outcome, wall: float) -> dict:
         "bag": plan.bag,
         "rrd": plan.rrd,
     }
+
+
+def _excitation_summary(sc) -> dict:
+    """The scenario's excitation as ``vrbi simulate --json`` gives it: the model and its zones
+    (``describe``), ``label`` and ``fade_in_s`` [s]."""
+    from vrbi_ros.engine.config import load
+    from vrbi_ros.engine.studies.scenario import resolve_config_path
+    from vrbi_ros.engine.track_bridge.config import TrackBridgeConfig
+
+    span = load(TrackBridgeConfig, resolve_config_path(sc.track_bridge)).bridge.span
+    return {**sc.excitation.describe(span), "label": sc.excitation.label(), "fade_in_s": sc.fade_in}
 
 
 def _print_summary(s: dict) -> None:

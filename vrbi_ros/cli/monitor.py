@@ -1,14 +1,16 @@
 """``vrbi monitor``: watch the derailment safety of a running (or replayed) simulation.
 
-Subscribes to ``/vrbi/wheelset_safety`` (every step) and ``/vrbi/derailment_status``
-(latched, one message per change of level and one at the end) on this machine or, with the
-network options, from another host, and shows a live terminal dashboard: each car's worst
-wheelset, its YQ and level, the running maximum, and alerts as levels change.
+Subscribes to ``/vrbi/wheelset_safety`` (every step), ``/vrbi/derailment_status``
+(latched, one message per change of level and one at the end) and ``/vrbi/run_info`` (latched:
+the run's excitation model) on this machine or, with the network options, from another host,
+and shows a live terminal dashboard: the excitation model, each car's worst wheelset, its YQ and
+level, the running maximum, and alerts as levels change.
 
 ``--json-lines`` prints one JSON object per status change instead (keys ``time_s``,
 ``level``, ``max_yq``, ``car``, ``wheelset``, ``current_time_s``, ``jump``, ``seq``,
-``run_id``), for scripts.  ``--fail-on LEVEL`` exits with status 3 as soon as that level
-is reached.  The monitor ends when the safety stream's end-of-stream has arrived (exit 0),
+``run_id``, ``excitation``: RunInfo's label of the ground motion by zone, e.g. ``uniform`` or
+``fixed-approaches``; "" if no RunInfo came within a few seconds of the status), for scripts.
+``--fail-on LEVEL`` exits with status 3 as soon as that level is reached.  The monitor ends when the safety stream's end-of-stream has arrived (exit 0),
 on Ctrl-C (130), or after ``--timeout`` seconds without any message (exit 4).
 """
 
@@ -25,6 +27,7 @@ from .network import add_network_options, apply_network_options
 LEVELS = ("safe", "possible_derailment", "derailment")
 EXIT_FAIL_ON = 3
 EXIT_TIMEOUT = 4
+RUN_INFO_WAIT_S = 3.0    # [s] a status waits at most this long for the RunInfo (its excitation)
 
 
 def add_parser(sub) -> None:
@@ -53,7 +56,26 @@ class Watch:
         self.alerts = []
         self.samples = 0
         self.expected = None
+        self.excitation = None               # RunInfo's excitation label; None until a RunInfo arrives
+        self.pending = []                    # status records waiting for the RunInfo
+        self.pending_since = None
         self.last_message = time.monotonic()
+
+    def on_run_info(self, msg) -> None:
+        self.last_message = time.monotonic()
+        self.excitation = str(msg.excitation)
+
+    def ready(self, *, force: bool = False) -> list:
+        """Status records to emit now, each with the run's ``excitation``: all pending once the
+        RunInfo is in, RUN_INFO_WAIT_S after the first one came (or ``force``) without it."""
+        if not self.pending:
+            return []
+        if self.excitation is None and not force and time.monotonic() - self.pending_since < RUN_INFO_WAIT_S:
+            return []
+        out, self.pending, self.pending_since = self.pending, [], None
+        for rec in out:
+            rec["excitation"] = self.excitation or ""
+        return out
 
     def on_safety(self, msg) -> None:
         import numpy as np
@@ -83,12 +105,15 @@ class Watch:
         self.level = max(self.level, int(msg.level))
         self.max_yq = max(self.max_yq, float(msg.max_yq))
         self.alerts.append(rec)
+        if not self.pending:
+            self.pending_since = time.monotonic()
+        self.pending.append(rec)
         return rec
 
     def table(self):
         from rich.table import Table
         t = Table(title=f"vrbi monitor — t = {self.time_s:8.3f} s   max YQ {self.max_yq:.4f}   "
-                        f"level {LEVELS[self.level]}", expand=False)
+                        f"level {LEVELS[self.level]}\nexcitation: {self.excitation or '?'}", expand=False)
         for col in ("car", "worst wheelset", "YQ now", "level now", "max YQ so far"):
             t.add_column(col, justify="right")
         colours = ("green", "dark_orange", "red")
@@ -111,12 +136,23 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from vrbi_ros.nodes import qos
-    from vrbi_msgs.msg import DerailmentStatus, EndOfStream, WheelsetSafety
+    from vrbi_msgs.msg import DerailmentStatus, EndOfStream, RunInfo, WheelsetSafety
 
     watch = Watch()
     state = {"end": False, "fail": False}
     fail_level = LEVELS.index(args.fail_on) if args.fail_on else None
     live = None
+
+    def emit(force: bool = False):
+        for rec in watch.ready(force=force):
+            if args.json_lines:
+                print(json.dumps(rec), flush=True)
+            elif live is None:
+                print(f"{rec['current_time_s']:.3f} s: {rec['level']} — max YQ {rec['max_yq']:.4f} at car "
+                      f"{rec['car'] + 1}, wheelset {rec['wheelset'] + 1} (t = {rec['time_s']:.3f} s; "
+                      f"{rec['excitation'] or 'excitation ?'})", flush=True)
+
+
     rclpy.init(args=None)
     try:
         node = rclpy.create_node("vrbi_monitor")
@@ -125,13 +161,13 @@ def run(args: argparse.Namespace) -> int:
             rec = watch.on_status(msg)
             if rec is None:
                 return
-            if args.json_lines:
-                print(json.dumps(rec), flush=True)
-            elif live is None:
-                print(f"{rec['current_time_s']:.3f} s: {rec['level']} — max YQ {rec['max_yq']:.4f} at car "
-                      f"{rec['car'] + 1}, wheelset {rec['wheelset'] + 1} (t = {rec['time_s']:.3f} s)", flush=True)
+            emit()
             if fail_level is not None and int(msg.level) >= fail_level:
                 state["fail"] = True
+
+        def on_run_info(msg):
+            watch.on_run_info(msg)
+            emit()
 
         def on_end(msg):
             watch.last_message = time.monotonic()
@@ -141,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
         node.create_subscription(WheelsetSafety, qos.WHEELSET_SAFETY, watch.on_safety, qos.STREAM_QOS)
         node.create_subscription(DerailmentStatus, qos.DERAILMENT_STATUS, on_status, qos.STATUS_QOS)
         node.create_subscription(EndOfStream, qos.END_OF_STREAM, on_end, qos.END_OF_STREAM_QOS)
+        node.create_subscription(RunInfo, qos.RUN_INFO, on_run_info, qos.LATCHED_QOS)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         # on stderr (stdout may be JSON lines): from here on a starting run is seen from its start
@@ -153,9 +190,11 @@ def run(args: argparse.Namespace) -> int:
         end_seen_at = None
         while True:
             executor.spin_once(timeout_sec=0.1)
+            emit()
             if live is not None and watch.cars:
                 live.update(watch.table())
             if state["fail"]:
+                emit(force=True)
                 return EXIT_FAIL_ON
             if watch.expected is not None and end_seen_at is None:
                 end_seen_at = time.monotonic()
@@ -164,8 +203,10 @@ def run(args: argparse.Namespace) -> int:
                 deadline = time.monotonic() + 1.0
                 while time.monotonic() < deadline:
                     executor.spin_once(timeout_sec=0.05)
+                emit(force=True)
                 break
             if args.timeout and time.monotonic() - watch.last_message > args.timeout:
+                emit(force=True)
                 print(f"vrbi monitor: no message for {args.timeout:g} s (ROS_DOMAIN_ID and network options?)",
                       file=sys.stderr)
                 return EXIT_TIMEOUT
@@ -173,9 +214,10 @@ def run(args: argparse.Namespace) -> int:
             return EXIT_FAIL_ON
         if not args.json_lines:
             print(f"end of run: max YQ {watch.max_yq:.4f}, level {LEVELS[watch.level]}, "
-                  f"{watch.samples} safety samples")
+                  f"{watch.samples} safety samples, excitation {watch.excitation or '?'}")
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
+        emit(force=True)                         # what was seen, even without its RunInfo
         return 130
     finally:
         if live is not None:

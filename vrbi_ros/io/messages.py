@@ -17,6 +17,7 @@ run identifiers and ``diagnostic_msgs`` statuses.
 from __future__ import annotations
 
 import array
+import json
 import math
 import re
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from geometry_msgs.msg import Vector3
 from vrbi_msgs.msg import (BridgeState, ContactForces, DerailmentStatus, EndOfStream, GroundMotion, RunInfo,
                            WheelsetSafety)
 
+from vrbi_ros.engine.excitation import ZONES
 from vrbi_ros.engine.frames import engine_to_rep103, rep103_to_engine
 from vrbi_ros.engine.studies.simulate import BridgeSample
 
@@ -39,7 +41,7 @@ __all__ = [
     "contact_forces_to_msg", "contact_forces_from_msg",
     "bridge_state_to_msg", "bridge_state_from_msg",
     "wheelset_safety_to_msg", "wheelset_safety_from_msg",
-    "derailment_status_to_msg", "end_of_stream_msg", "run_info_msg", "make_run_id",
+    "derailment_status_to_msg", "end_of_stream_msg", "run_info_msg", "run_info_excitation", "make_run_id",
     "diagnostic_status", "SequenceError", "SequenceChecker", "SequenceTally",
 ]
 
@@ -89,17 +91,45 @@ def lateral_rep103_to_engine(y) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- GroundMotion
-def ground_motion_to_msg(seq: int, time_s: float, acc, vel, disp) -> GroundMotion:
-    """One ground sample (engine frame: acc [m/s^2], vel [m/s], disp [m], each (3,)) -> message."""
-    return GroundMotion(seq=int(seq), stamp=time_to_stamp(time_s), time_s=float(time_s),
-                        acceleration=vector3_from_engine(acc), velocity=vector3_from_engine(vel),
-                        displacement=vector3_from_engine(disp))
+def ground_motion_to_msg(seq: int, time_s: float, acc, vel, disp, zones=None) -> GroundMotion:
+    """One ground sample -> message.
+
+    ``acc`` [m/s^2], ``vel`` [m/s], ``disp`` [m], each (3,) engine frame: the scenario record's
+    motion (``Simulation.ground_sample``).  ``zones``: None (uniform: every zone moves with it,
+    the zone arrays stay empty) or (acc, vel, disp) each (4, 3), one row per zone of
+    :data:`vrbi_ros.engine.excitation.ZONES` (``Simulation.zone_sample``).
+    """
+    msg = GroundMotion(seq=int(seq), stamp=time_to_stamp(time_s), time_s=float(time_s),
+                       acceleration=vector3_from_engine(acc), velocity=vector3_from_engine(vel),
+                       displacement=vector3_from_engine(disp))
+    if zones is not None:
+        za, zv, zd = (_zone_rows(z, name) for z, name in zip(zones, ("zone acc", "zone vel", "zone disp")))
+        msg.zone_acceleration, msg.zone_velocity, msg.zone_displacement = za, zv, zd
+    return msg
 
 
 def ground_motion_from_msg(msg: GroundMotion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Message -> (acc, vel, disp), each (3,) engine frame [SI]: the argument of ``Simulation.step``."""
-    return (vector3_to_engine(msg.acceleration), vector3_to_engine(msg.velocity),
-            vector3_to_engine(msg.displacement))
+    """Message -> (acc, vel, disp) engine frame [SI], the argument of ``Simulation.step``: each
+    (3,) (the main fields) when the zone arrays are empty (uniform), else each (4, 3) by zone.
+
+    Raises ValueError naming the field when the zone arrays are not all empty or all of
+    length ``len(ZONES)``."""
+    zones = (msg.zone_acceleration, msg.zone_velocity, msg.zone_displacement)
+    if not any(len(z) for z in zones):
+        return (vector3_to_engine(msg.acceleration), vector3_to_engine(msg.velocity),
+                vector3_to_engine(msg.displacement))
+    for z, name in zip(zones, ("zone_acceleration", "zone_velocity", "zone_displacement")):
+        if len(z) != len(ZONES):
+            raise ValueError(f"{name}: expected {len(ZONES)} zones {ZONES} (or all three zone arrays empty), "
+                             f"got {len(z)}")
+    return tuple(rep103_to_engine(np.array([[v.x, v.y, v.z] for v in z])) for z in zones)
+
+
+def _zone_rows(values, name: str) -> list[Vector3]:
+    a = np.asarray(values, dtype=float)
+    if a.shape != (len(ZONES), 3):
+        raise ValueError(f"{name}: expected shape ({len(ZONES)}, 3) by zone {ZONES}, got {a.shape}")
+    return [Vector3(x=float(x), y=float(y), z=float(z)) for x, y, z in engine_to_rep103(a)]
 
 
 # ----------------------------------------------------------------------------- ContactForces
@@ -232,14 +262,29 @@ def end_of_stream_msg(topic: str, last_seq: int, total_count: int, time_s: float
 
 
 def run_info_msg(run_id: str, scenario, *, pga_lateral_gal: float, pga_vertical_gal: float,
-                 duration_s: float, software_version: str) -> RunInfo:
+                 duration_s: float, software_version: str, span_m: float) -> RunInfo:
     """RunInfo of a run of ``scenario`` (a :class:`ScenarioConfig`); PGAs [gal] as scaled for the
-    run, ``duration_s`` [s] the simulated length."""
+    run, ``duration_s`` [s] the simulated length, ``span_m`` [m] the bridge span (the
+    wave-passage delay of the far zones is span / apparent velocity)."""
+    exc = scenario.excitation
     return RunInfo(run_id=str(run_id), scenario=scenario.name, record=str(scenario.record),
                    pga_lateral_gal=float(pga_lateral_gal), pga_vertical_gal=float(pga_vertical_gal),
                    speed_kmh=float(scenario.speed_kmh), cars=int(scenario.cars), dt_s=float(scenario.dt_s),
                    duration_s=float(duration_s), software_version=str(software_version),
-                   direction=scenario.direction)
+                   direction=scenario.direction, excitation=exc.label(),
+                   excitation_json=json.dumps(exc.describe(float(span_m))))
+
+
+def run_info_excitation(msg) -> dict | None:
+    """The excitation a RunInfo (message, or a decoded / dict one) describes:
+    ``{"model": ..., "zones": {...}, "label": ...}`` (the ``describe()`` dict with the label), or
+    None when it carries none (a RunInfo from before the field existed)."""
+    get = msg.get if isinstance(msg, dict) else (lambda k, d=None: getattr(msg, k, d))
+    label, text = get("excitation", "") or "", get("excitation_json", "") or ""
+    if not label and not text:
+        return None
+    out = json.loads(text) if text else {}
+    return {**out, "label": label or out.get("model", "")}
 
 
 def make_run_id(scenario: str, record: str, pga_gal: float, when: datetime | None = None) -> str:

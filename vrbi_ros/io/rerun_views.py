@@ -13,7 +13,8 @@ messages or plain dicts with the same field names -- and logs them on a single t
 ``bridge/ballast/relative_displacement``  max, lateral, vertical [m], and ``bridge/ballast/limit`` (2 mm)
 ``bridge/deck``, ``bridge/piers``, ``bridge/track``   3-D deck segments, piers, rails
 ``train/car_CC``                   3-D car body box, ``train/car_CC/wheelsets`` its wheelsets (points)
-``run/info``                       RunInfo as a Markdown TextDocument (static)
+``run/info``                       RunInfo as a Markdown TextDocument (static; with the excitation
+                                   model: uniform, fixed-approaches, wave-passage, zones)
 ``run/status``                     TextLog: every DerailmentStatus and EndOfStream
 
 3-D view.  Rerun's 3-D space is REP 103 itself (x along the track in the direction of travel,
@@ -265,7 +266,8 @@ class RerunViews:
         """RunInfo -> ``run/info`` (static Markdown), logged again only if it changed."""
         fields = [("run", "run_id", ""), ("scenario", "scenario", ""), ("record", "record", ""),
                   ("PGA lateral", "pga_lateral_gal", " gal"), ("PGA vertical", "pga_vertical_gal", " gal"),
-                  ("direction", "direction", ""), ("speed", "speed_kmh", " km/h"), ("cars", "cars", ""),
+                  ("direction", "direction", ""), ("excitation", "excitation", ""),
+                  ("speed", "speed_kmh", " km/h"), ("cars", "cars", ""),
                   ("time step", "dt_s", " s"), ("duration", "duration_s", " s"),
                   ("software", "software_version", "")]
         lines = ["# vrbi_ros run", "", "| | |", "|---|---|"]

@@ -37,8 +37,8 @@ import math
 import signal
 import sys
 
-__all__ = ["declare", "declare_scenario_parameters", "scenario_from_parameters", "run_info_for",
-           "run_node", "GAL"]
+__all__ = ["declare", "declare_scenario_parameters", "scenario_from_parameters", "excitation_parameter",
+           "run_info_for", "run_node", "GAL"]
 
 GAL = 0.01  # [m/s^2 per gal]
 
@@ -63,6 +63,8 @@ def declare(node, name: str, default, description: str, *, unit: str = "", low=N
 
 def declare_scenario_parameters(node) -> None:
     """The scenario and its overrides, as for ``vrbi simulate`` (defaults: the scenario's own values)."""
+    from rclpy.parameter import Parameter
+
     declare(node, "scenario", "moving_train", "scenario: bundled name (moving_train, resting_car) or YAML path")
     declare(node, "record", "", "ground-motion record (bundled name or file); '' = the scenario's")
     declare(node, "pga_lateral_gal", -1.0, "lateral PGA the record is scaled to; -1 = the scenario's",
@@ -73,6 +75,15 @@ def declare_scenario_parameters(node) -> None:
     declare(node, "cars", 0, "number of cars; 0 = the scenario's", unit="-", low=0, high=64)
     declare(node, "duration_s", -1.0, "simulated duration; 0 = automatic, -1 = the scenario's",
             unit="s", low=-1.0, high=100000.0)
+    declare(node, "excitation", "", "ground motion by zone, as JSON (the fields of ExcitationConfig: model, "
+            "apparent_velocity_m_s, left_roadbed, left_bearing, right_bearing, right_roadbed); '' = the scenario's",
+            constraints='e.g. {"model": "fixed-approaches"}')
+    declare(node, "fade_in_s", -1.0, "fade-in of the ground motion from the start; -1 = the scenario's",
+            unit="s", low=-1.0, high=60.0)
+    declare(node, "ormsby_corners_hz", Parameter.Type.DOUBLE_ARRAY,
+            "Ormsby band-pass corners f1 < f2 < f3 < f4; unset = the scenario's (the record's)", unit="Hz")
+    declare(node, "baseline_order", -1, "baseline-correction order 0..3; -1 = the scenario's (the record's)",
+            unit="-", low=-1, high=3)
 
 
 def scenario_from_parameters(node):
@@ -94,7 +105,55 @@ def scenario_from_parameters(node):
                              direction=p["direction"] or None,
                              speed_kmh=p["speed_kmh"] if p["speed_kmh"] >= 0 else None,
                              cars=p["cars"] or None,
-                             duration_s=p["duration_s"] if p["duration_s"] >= 0 else None)
+                             duration_s=p["duration_s"] if p["duration_s"] >= 0 else None,
+                             **_processing_overrides(node))
+
+
+def excitation_parameter(excitation) -> str:
+    """The ``excitation`` parameter's value for an :class:`ExcitationConfig` (JSON of its fields)."""
+    import dataclasses
+    import json
+
+    return json.dumps(dataclasses.asdict(excitation), sort_keys=True)
+
+
+def _processing_overrides(node) -> dict:
+    """Overrides from the parameters excitation, fade_in_s, ormsby_corners_hz and baseline_order
+    (those left at their defaults give none)."""
+    import dataclasses
+    import json
+
+    from rclpy.exceptions import ParameterUninitializedException
+
+    from vrbi_ros.engine.config import ConfigError, from_mapping
+    from vrbi_ros.engine.excitation import ExcitationConfig
+
+    out = {}
+    text = node.get_parameter("excitation").value
+    if text:
+        try:
+            mapping = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"parameter excitation: not JSON ({exc}): {text!r}") from None
+        if not isinstance(mapping, dict):
+            raise ConfigError(f"parameter excitation: expected a JSON object, got {text!r}")
+        exc = from_mapping(ExcitationConfig, mapping, source="parameter excitation")   # names a bad key
+        out["excitation"] = dataclasses.asdict(exc)
+    fade = node.get_parameter("fade_in_s").value
+    if not math.isfinite(fade):
+        raise ConfigError(f"parameter fade_in_s: must be finite, got {fade}")
+    if fade >= 0:
+        out["fade_in_s"] = fade
+    try:
+        corners = node.get_parameter("ormsby_corners_hz").value
+    except ParameterUninitializedException:
+        corners = None
+    if corners is not None and len(corners):
+        out["ormsby_corners_hz"] = tuple(float(c) for c in corners)
+    order = node.get_parameter("baseline_order").value
+    if order >= 0:
+        out["baseline_order"] = int(order)
+    return out
 
 
 def run_info_for(sim, run_id: str):
@@ -105,7 +164,7 @@ def run_info_for(sim, run_id: str):
     acc = sim.motion.acc                       # (n, 3) engine frame: y up, z lateral
     return run_info_msg(run_id, sim.scenario, pga_lateral_gal=float(abs(acc[:, 2]).max() / GAL),
                         pga_vertical_gal=float(abs(acc[:, 1]).max() / GAL), duration_s=sim.t_end,
-                        software_version=__version__)
+                        software_version=__version__, span_m=sim.tb_cfg.bridge.span)
 
 
 def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:

@@ -18,7 +18,9 @@ Publishes
 
 Sequence numbers are checked as in the solver: a gap or reordering is reported and stops the
 monitor (exit status 1).  The YQ is computed here from the (raw) forces the solver publishes;
-the filter's time step is RunInfo's ``dt_s``, so samples wait for the RunInfo.
+the filter's time step is RunInfo's ``dt_s``, so samples wait for the RunInfo.  The run's
+excitation model (RunInfo ``excitation``: uniform, fixed-approaches, ...) is logged and shown in
+the diagnostics (key ``excitation``).
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class DerailmentMonitor(Node):
         self.exit_code = 0
         self.reason = ""
         self.run_id = ""
+        self.excitation = ""                     # RunInfo's excitation label ("uniform", "fixed-approaches", ...)
         self.checker = SequenceChecker(CONTACT_FORCES)
         self.tracker: safety.SafetyTracker | None = None
         self.force_filter: safety.ContactForceFilter | None = None
@@ -85,6 +88,8 @@ class DerailmentMonitor(Node):
         if self.dt is not None or self.done:
             return
         self.run_id, self.dt = msg.run_id, float(msg.dt_s)
+        self.excitation = msg.excitation
+        self.get_logger().info(f"run {self.run_id}: excitation {self.excitation or 'not given'}")
         while self._pending and not self.done:
             self._consume(self._pending.popleft())
 
@@ -156,7 +161,7 @@ class DerailmentMonitor(Node):
             "max_yq": s.max_yq, "level": s.level_name, "car": "" if s.car is None else s.car,
             "wheelset": "" if s.wheelset is None else s.wheelset, "time_s": "" if s.time is None else s.time,
             "jump": s.jump, "samples": self.checker.count, "simulated_time_s": self._last_time,
-            "run_ended": self.done})
+            "run_ended": self.done, "excitation": self.excitation})
         header = Header(stamp=time_to_stamp(self._last_time), frame_id="")
         self._diag_pub.publish(DiagnosticArray(header=header, status=[status]))
 
@@ -180,7 +185,7 @@ class DerailmentMonitor(Node):
         n = self.checker.count
         self._eos_pub.publish(end_of_stream_msg(WHEELSET_SAFETY, n - 1, n, self._last_time, reason))
         log = self.get_logger().info if reason == "completed" else self.get_logger().warning
-        log(f"{n} samples, max YQ {s.max_yq:.4f} ({s.level_name}): {reason}")
+        log(f"{n} samples, max YQ {s.max_yq:.4f} ({s.level_name}), excitation {self.excitation or '?'}: {reason}")
 
     def abort(self, reason: str) -> None:
         """End now: final status and EndOfStream with ``reason``."""

@@ -9,7 +9,9 @@ Subscribes
     ``/vrbi/end_of_stream`` (to stop if the solver ends its streams early).
 
 The samples are exactly those the engine's batch run uses: ``Simulation(scenario).motion``
-(record read, processed, scaled and aligned by the engine).
+(record read, processed, scaled and aligned by the engine) in the main fields and, unless the
+excitation is uniform, every ground zone's motion (``Simulation.zone_sample``) in the zone
+arrays (empty under a uniform excitation: every zone moves with the main fields).
 
 Flow control - a bounded in-flight window
 -----------------------------------------
@@ -61,6 +63,7 @@ class GroundMotionPublisher(Node):
         self.sim = Simulation(scenario)          # the engine's aligned motion and step count
         self.n_steps = self.sim.n_steps
         self.dt = self.sim.dt
+        self.zoned = not scenario.excitation.is_uniform   # publish the zones' samples too
         self.run_id = run_id or make_run_id(scenario.name, scenario.record, scenario.pga_lateral_gal)
         self.done = False
         self.exit_code = 0
@@ -79,7 +82,7 @@ class GroundMotionPublisher(Node):
         self._timer = self.create_timer(period, self._pump)
         pace = f"{self.rate:g} x real time" if self.rate > 0 else "as fast as the solver consumes"
         self.get_logger().info(f"run {self.run_id}: {self.n_steps + 1} samples of {self.dt} s, {pace}, "
-                               f"window {self.window or 'off'}")
+                               f"window {self.window or 'off'}, excitation {scenario.excitation.label()}")
 
     # ------------------------------------------------------------------ callbacks
     def _on_ack(self, msg: BridgeState) -> None:
@@ -115,8 +118,9 @@ class GroundMotionPublisher(Node):
                     self._t0 = now
                 if now < self._t0 + i * self.dt / self.rate:
                     break
-            acc, vel, disp = self.sim.motion.sample(i)
-            self._motion_pub.publish(ground_motion_to_msg(i, i * self.dt, acc, vel, disp))
+            acc, vel, disp = self.sim.ground_sample(i)
+            zones = self.sim.zone_sample(i) if self.zoned else None
+            self._motion_pub.publish(ground_motion_to_msg(i, i * self.dt, acc, vel, disp, zones))
             self._next = i + 1
         if self._next > self.n_steps:
             self._finish("completed")

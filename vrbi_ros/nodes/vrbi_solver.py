@@ -16,7 +16,10 @@ sample whose time is not seq x dt, and more samples than the run has.
 
 The solver builds its :class:`Simulation` from the same scenario parameters as the publisher
 (:func:`vrbi_ros.nodes.declare_scenario_parameters`) and steps it with the received samples:
-the numbers are those of the engine's batch run ``Simulation(scenario).run()``.
+the numbers are those of the engine's batch run ``Simulation(scenario).run()``.  Under a
+non-uniform excitation (RunInfo ``excitation`` other than uniform) each sample carries the
+ground zones' motion and the solver steps with it; a sample without it is an error then
+(``Simulation.step`` refuses one motion for every zone).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DIAGNOSTICS, DIAGN
                                 END_OF_STREAM_QOS, GROUND_MOTION, LATCHED_QOS, RUN_INFO, STREAM_QOS)
 
 _RUN_INFO_FLOATS = ("pga_lateral_gal", "pga_vertical_gal", "speed_kmh", "dt_s", "duration_s")
-_RUN_INFO_EXACT = ("scenario", "record", "cars", "direction")
+_RUN_INFO_EXACT = ("scenario", "record", "cars", "direction", "excitation", "excitation_json")
 
 
 class VrbiSolver(Node):
@@ -76,7 +79,7 @@ class VrbiSolver(Node):
         self.create_subscription(GroundMotion, GROUND_MOTION, self._on_ground_motion, STREAM_QOS)
         self._timer = self.create_timer(period, self._publish_diagnostics)
         self.get_logger().info(f"ready: {self.sim.scenario.name}, {self.sim.scenario.cars} car(s), "
-                               f"{self.n_steps} steps of {self.dt} s")
+                               f"{self.n_steps} steps of {self.dt} s, excitation {self.sim.excitation.label()}")
 
     # ------------------------------------------------------------------ callbacks
     def _on_run_info(self, msg: RunInfo) -> None:
@@ -123,7 +126,11 @@ class VrbiSolver(Node):
             self._fail(f"sample seq {i} has time {msg.time_s!r} s, expected {i * self.dt!r} s (seq x dt)")
             return
         t0 = time.perf_counter()
-        result = self.sim.initial_result() if i == 0 else self.sim.step(ground_motion_from_msg(msg))
+        try:
+            result = self.sim.initial_result() if i == 0 else self.sim.step(ground_motion_from_msg(msg))
+        except ValueError as exc:                # zone arrays missing or malformed
+            self._fail(f"sample seq {i}: {exc}")
+            return
         self._step_wall += time.perf_counter() - t0
         self._forces_pub.publish(contact_forces_to_msg(i, result.time_s, result.vertical_force,
                                                        result.lateral_force, result.wheelset_x))
@@ -174,7 +181,8 @@ class VrbiSolver(Node):
             message = f"stepping: {n} of {self.n_steps + 1} samples" if n else "waiting for the ground motion"
         status = diagnostic_status(f"vrbi: {self.NODE_NAME}", level, message, self.run_id, {
             "samples_stepped": n, "samples_total": self.n_steps + 1, "simulated_time_s": self._last_time,
-            "engine_wall_time_s": self._step_wall, "dt_s": self.dt})
+            "engine_wall_time_s": self._step_wall, "dt_s": self.dt,
+            "excitation": self.sim.excitation.label()})
         self._diag_pub.publish(DiagnosticArray(header=_header(self._last_time), status=[status]))
 
     def abort(self, reason: str) -> None:
