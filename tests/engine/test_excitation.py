@@ -380,3 +380,13 @@ def test_general_form_from_a_scenario_yaml(tmp_path):
     k = int(round(sc.fade_in / ref.dt)) + 5
     np.testing.assert_allclose(disp[k:200, LR] - disp[k:200, LB],
                                0.5 * ref.disp[i0 + k:i0 + 200] - sim.processed_motion.disp[i0 + k:i0 + 200], atol=1e-15)
+
+
+def test_output_names_carry_the_model_and_stay_in_the_folder(tmp_path, capsys):
+    """Every file of a sweep under wave-passage lands in --out itself (no '/' from "m/s" in a
+    name), named after the model."""
+    assert main(["simulate", "moving_train", "--cars", "1", "--pga-sweep", "0:20:10", "--approach", "wave-passage",
+                 "--apparent-velocity", "500", "--out", str(tmp_path), "--quiet"]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["moving_train_max_yq_vs_pga_lateral_wave-passage-500mps.csv",
+                     "moving_train_max_yq_vs_pga_lateral_wave-passage-500mps.png"]

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     out = Path(args.out) if args.out else None
     if sweep is not None:
-        return _sweep(args, system, motions, results, sweep, reference_pga, out, wall, excitation.label())
+        return _sweep(args, system, motions, results, sweep, reference_pga, out, wall, excitation)
     (name, motion), = motions.items()
     res = results[name]
     lateral_gal = float(motion.pga[2] / 0.01)
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if args.bridge_only:
         summary["peak_ballast_relative_displacement_m"] = None
     if out:
-        summary["outputs"] = _write_histories(out, name, res, motion, args.bridge_only, excitation.label())
+        summary["outputs"] = _write_histories(out, name, res, motion, args.bridge_only, excitation)
     if args.json:
         print_json(summary)
     else:
@@ -141,13 +141,14 @@ def _print_summary(s: dict) -> None:
         print(f"wrote {o}")
 
 
-def _write_histories(out: Path, name: str, res, motion, bridge_only: bool, label: str) -> list[str]:
+def _write_histories(out: Path, name: str, res, motion, bridge_only: bool, excitation) -> list[str]:
+    from vrbi_ros.engine.excitation import file_tag
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
-    tag = "" if label == "uniform" else "_" + label.replace(" ", "")
+    tag, label = file_tag(excitation), excitation.label()
     csv_path, png_path = out / f"bridge_{name}{tag}.csv", out / f"bridge_{name}{tag}.png"
     header = ["time_s", "midspan_u_m", "midspan_v_m", "midspan_w_m", "midspan_theta_rad",
               "midspan_acc_x_mps2", "midspan_acc_y_mps2", "midspan_acc_z_mps2",
@@ -184,7 +185,9 @@ def _write_histories(out: Path, name: str, res, motion, bridge_only: bool, label
     return [str(csv_path), str(png_path)]
 
 
-def _sweep(args, system, motions, results, sweep, reference_pga, out, wall, label: str = "uniform") -> int:
+def _sweep(args, system, motions, results, sweep, reference_pga, out, wall, excitation) -> int:
+    from vrbi_ros.engine.excitation import file_tag
+    label = excitation.label()
     rows = []
     for name, res in results.items():
         peak = res.peaks["peak_ballast_relative_displacement_m"]
@@ -204,7 +207,7 @@ def _sweep(args, system, motions, results, sweep, reference_pga, out, wall, labe
         import matplotlib.pyplot as plt
 
         out.mkdir(parents=True, exist_ok=True)
-        tag = "" if label == "uniform" else "_" + label.replace(" ", "")
+        tag = file_tag(excitation)
         csv_path = out / f"ballast_displacement_vs_pga{tag}.csv"
         png_path = out / f"ballast_displacement_vs_pga{tag}.png"
         with atomic_path(csv_path) as tmp:

@@ -101,13 +101,14 @@ def _title(s: dict) -> str:
 
 
 def _write_outputs(out: Path, sim, result) -> list[str]:
+    from vrbi_ros.engine.excitation import file_tag
+
     from vrbi_ros.io import figures
     from vrbi_ros.io.netcdf import write_run
 
     s = result.summary
     stem = f"{s['scenario']}_{s['record']}_{s['pga_lateral_gal']:.0f}gal_{s['direction']}"
-    if s["excitation"]["model"] != "uniform":
-        stem += "_" + s["excitation"]["label"].replace(" ", "")
+    stem += file_tag(sim.excitation)
     stem = "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in stem)
     title = _title(s)
     paths = [str(write_run(out / f"{stem}.nc", result, {"summary": s}))]
@@ -172,10 +173,11 @@ def _sweep(args, sc) -> int:
     if args.out:
         import csv
 
+        from vrbi_ros.engine.excitation import file_tag
         from vrbi_ros.io import figures
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        tag = "" if sc.excitation.model == "uniform" else "_" + label.replace(" ", "")
+        tag = file_tag(sc.excitation)
         csv_path = out / f"{sc.name}_max_yq_vs_pga_{sc.direction}{tag}.csv"
         with atomic_path(csv_path) as tmp:
             with open(tmp, "w", newline="") as fh:

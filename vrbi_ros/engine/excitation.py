@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 from scipy import fft
@@ -150,6 +151,16 @@ class ExcitationConfig:
                 bits += [z.record] if z.record else []
                 parts.append(f"{name} {' '.join(bits)}")
         return "zones: " + (", ".join(parts) if parts else "uniform")
+
+
+def file_tag(excitation: ExcitationConfig) -> str:
+    """A file-name-safe tag of the model and its parameters ('' for uniform), e.g.
+    ``_fixed-approaches`` or ``_wave-passage-500mps``, for output names."""
+    if excitation.is_uniform and excitation.model == "uniform":
+        return ""
+    text = excitation.label().replace(" m/s", "mps").replace(" s", "s")
+    safe = "".join(ch if ch.isalnum() or ch in ".-" else "-" for ch in text)
+    return "_" + re.sub("-+", "-", safe).strip("-")
 
 
 def approach_excitation(factor: float | None = None, delay_s: float | None = None,
