@@ -312,8 +312,9 @@ def _write_outputs(out: Path, plan, maps, *, figures: bool) -> list[str]:
             curves = {f"{m.approach_factor:g}": (m.pga_gal, m.allowable_speed_kmh) for m in maps
                       if (m.record, m.direction) == (record, direction)}
             what = "lateral + vertical" if direction == "bidirectional" else "lateral only"
-            title = (f"Maximum allowable speed against PGA — {record}, {what}, approaches' ground motion x factor "
-                     f"({plan.base.excitation.label()} bearings)")
+            title = (f"Maximum allowable speed against PGA — {record}, {what}, {plan.base.cars} cars\n"
+                     f"the approaches' ground motion x factor (0: at rest, 1: with the bearings; "
+                     f"base model {plan.base.excitation.label()})")
             paths.append(allowable_speed_curves(curves, title, out / f"allowable_speed_{_stem(record)}_{direction}.png",
                                                 top_speed=float(plan.grid.speeds_kmh[-1])))
     elif figures:
