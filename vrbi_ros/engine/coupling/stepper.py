@@ -597,8 +597,10 @@ class CoupledStepper:
 
     def _admit(self, ground: np.ndarray) -> None:
         """Bring in the components a ground sample (3, G, k) loads that the part lacks."""
+        if not self._lacking.size:
+            return
         by_direction = ground.reshape(3, -1, 3, ground.shape[-1]).any(axis=(0, 1, 3))       # (3,) x, y, z
-        if self._lacking.size and by_direction[self._lacking].any():
+        if by_direction[self._lacking].any():
             moving = np.flatnonzero(by_direction)
             self._use_part(self.inverse.part(np.union1d(np.setdiff1d(np.arange(3), self._lacking), moving)))
 

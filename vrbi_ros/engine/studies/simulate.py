@@ -249,7 +249,9 @@ class Simulation:
         self._on_span = np.array([on for _, _, on in self.system.ballast_nodes], dtype=bool)
         self._region_masks = [self.system.ballast_region == r for r in REGIONS]
         self.step_index = 0
-        self._ground = self._ground_table() if columns == "superposition" else None
+        # the zones' ground sample of every step, (n + 1, 12, k) for acc, vel, disp
+        self._ground = self._ground_table() if columns == "superposition" else tuple(
+            q[:self.n_steps + 1].reshape(-1, 3 * len(ZONES), 1) for q in self._padded_arrays(self.support))
 
     def _aligned_motion(self, sc: ScenarioConfig, columns: str, span: float):
         """Every zone's processed motion of ``sc`` from the run's start on, faded in from rest
@@ -310,6 +312,17 @@ class Simulation:
         table = table.reshape(3, n, 3 * len(ZONES), k)
         return table[0], table[1], table[2]
 
+    def _padded_arrays(self, support) -> tuple:
+        """acc, vel, disp (n + 1, 4, 3) of ``support`` over the run, at rest past its end."""
+        n = self.n_steps + 1
+        out = []
+        for q in support.arrays():
+            a = np.zeros((n,) + q.shape[1:])
+            m = min(n, q.shape[0])
+            a[:m] = q[:m]
+            out.append(a)
+        return tuple(out)
+
     def member_columns(self, X: np.ndarray, member: int = 0, approach_factor: float | None = None) -> np.ndarray:
         """Columns (gravity, lateral, vertical) of one member from an array (n, k, ...) of a
         superposition run: (n, 3, ...), the vertical column zero when the member has none.
@@ -356,14 +369,17 @@ class Simulation:
         if self.step_index >= self.n_steps:
             raise RuntimeError(f"the run has ended after {self.n_steps} steps")
         i = self.step_index + 1
-        if self._ground is not None:
+        if self.columns == "superposition":
             if ground is not None:
                 raise ValueError("a superposition run steps with its members' own ground motions")
             self.stepper.step(self._ground[0][i], self._ground[1][i], self._ground[2][i])
             self.step_index = i
             return self.ground_sample(i)
         if ground is None:
-            acc, vel, disp = self.zone_sample(i)
+            acc, vel, disp = (q[i] for q in self._ground)
+            self.stepper.step(acc, vel, disp)
+            self.step_index = i
+            return tuple(q.reshape(len(ZONES), 3) for q in (acc, vel, disp))
         else:
             acc, vel, disp = (np.asarray(g, dtype=float) for g in ground)
             if acc.shape == (3,) and not self.excitation.is_uniform:
