@@ -305,3 +305,19 @@ def test_cache_round_trip(tmp_path, plan, results):
     data = dict(results[run.key], key="0" * 64)
     path.write_text(json.dumps(data))
     assert cache.load(run) is None
+
+
+def test_exact_max_yq_with_unloaded_wheels_follows_the_safety_rule():
+    """Exact answer: with some wheels unloaded (V <= 0) the map's fast evaluation gives what
+    safety.wheelset_yq gives (YQ 2.0 for a wheelset with an unloaded wheel, |H_L|/V_L + |H_R|/V_R
+    otherwise), bit for bit."""
+    from vrbi_ros.engine.studies.maps import _exact_max_yq
+    rng = np.random.default_rng(7)
+    V0 = rng.uniform(20e3, 80e3, (40, 64, 2))
+    H0 = rng.normal(0.0, 5e3, (40, 64, 2))
+    Vd, Hd = rng.normal(0.0, 2e3, (40, 64, 2)), rng.normal(0.0, 4e3, (40, 64, 2))
+    idx = np.arange(40)
+    for p in (0.0, 10.0, 30.0, 60.0):
+        want = float(safety.wheelset_yq(V0 + p * Vd, H0 + p * Hd).yq.max())
+        assert _exact_max_yq(V0, H0, Vd, Hd, p, idx) == want
+    assert np.any(V0 + 60.0 * Vd <= 0)                   # the unloaded case is exercised

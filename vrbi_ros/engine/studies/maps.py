@@ -422,9 +422,16 @@ def _exact_max_yq(V0, H0, Vd, Hd, p: float, idx: np.ndarray) -> float:
     Vp += V0[idx]
     Hp = Hd[idx] * p
     Hp += H0[idx]
-    if np.any(Vp <= 0.0):
-        return float(safety.wheelset_yq(Vp, Hp).yq.max())
     np.abs(Hp, out=Hp)
+    loaded = Vp > 0.0
+    if not loaded.all():
+        # the rule of safety.wheelset_yq, same arithmetic: |H|/V of the loaded wheels summed,
+        # YQ 2.0 where a wheel of the wheelset is unloaded (V <= 0)
+        np.divide(Hp, Vp, out=Hp, where=loaded)
+        Hp[~loaded] = 0.0
+        yq = Hp[..., 0] + Hp[..., 1]
+        yq[~(loaded[..., 0] & loaded[..., 1])] = safety.YQ_DERAILMENT_LIMIT
+        return float(yq.max())
     Hp /= Vp
     return float((Hp[..., 0] + Hp[..., 1]).max())                     # Yang & Wu (2002) §6.2
 
