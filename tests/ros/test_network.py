@@ -112,7 +112,10 @@ def graph_and_monitors(namespaces, ros_domain_id, network):
                                            "--network", network, "--no-rrd", "--no-bag"], env)
     g_out, g_err = graph.communicate(timeout=600)
     outs = []
-    for m, grace in ((local_monitor, 60), (remote_monitor, 5)):
+    # the remote monitor's grace exceeds its own end rule (after the end of stream it waits up to
+    # 5 s for samples still on their way, then 1 s for the last status): on a loaded machine it
+    # needs all of it, and only a monitor that saw nothing of the run should need the SIGINT
+    for m, grace in ((local_monitor, 60), (remote_monitor, 15)):
         try:
             out, err = m.communicate(timeout=grace)
         except subprocess.TimeoutExpired:
