@@ -46,7 +46,7 @@ def _excitation(args):
     from vrbi_ros.engine.config import from_mapping
     from vrbi_ros.engine.excitation import ExcitationConfig
 
-    over = excitation_overrides(args, None)
+    over = excitation_overrides(args)
     if "excitation" not in over:
         return ExcitationConfig()
     return from_mapping(ExcitationConfig, over["excitation"], source="command line")

@@ -88,7 +88,7 @@ def add_excitation_options(parser: argparse.ArgumentParser, *, factor_range: boo
     g.add_argument("--baseline-order", type=int, metavar="N", help="baseline-correction order 0..3 (default: the record's)")
 
 
-def excitation_overrides(args: argparse.Namespace, scenario) -> dict:
+def excitation_overrides(args: argparse.Namespace) -> dict:
     """Scenario overrides (for ``ScenarioConfig.with_overrides``) from the options of
     :func:`add_excitation_options`; raises ValueError naming the option."""
     import dataclasses
@@ -175,7 +175,7 @@ def load_motion(record: str, args: argparse.Namespace, pga_gal: float | None, *,
     from vrbi_ros.engine.records import processing_config
 
     dt = getattr(args, "dt", None)
-    over = excitation_overrides(args, None)
+    over = excitation_overrides(args)
     cfg = processing_config(record, ProcessingConfig().dt if dt is None else dt,
                             corners=over.get("ormsby_corners_hz"), baseline_order=over.get("baseline_order"))
     motion = process_record(rec, None if pga_gal is None else gal_to_mps2(pga_gal), cfg)

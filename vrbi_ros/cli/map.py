@@ -130,7 +130,7 @@ def _scenario(args):
     sc = load_scenario(args.scenario)
     if sc.kind != "moving":
         raise ValueError(f"--scenario: {sc.name!r} is of resting cars; a safety map needs a moving train")
-    return sc.with_overrides(cars=args.cars, duration_s=args.duration, dt_s=args.dt, **excitation_overrides(args, sc))
+    return sc.with_overrides(cars=args.cars, duration_s=args.duration, dt_s=args.dt, **excitation_overrides(args))
 
 
 # ---------------------------------------------------------------------------------- the command

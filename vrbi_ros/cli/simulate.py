@@ -46,7 +46,7 @@ def _scenario(args):
     direction = "bidirectional" if args.vertical else "lateral" if args.lateral_only else None
     return sc.with_overrides(pga_lateral_gal=args.pga, direction=direction, speed_kmh=args.speed,
                              cars=args.cars, duration_s=args.duration,
-                             record=None if args.pga_sweep else args.record, **excitation_overrides(args, sc))
+                             record=None if args.pga_sweep else args.record, **excitation_overrides(args))
 
 
 class _Progress:
