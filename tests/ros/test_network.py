@@ -146,9 +146,9 @@ def test_local_network_is_not_seen_from_another_host(namespaces, other_ros_domai
     """Exact answer: with --network local nothing crosses: the monitor in B receives no status
     over the whole run (it is interrupted afterwards: exit 130), while the monitor beside the
     graph in A sees the run."""
-    (grc, _, gerr), (lrc, local, _), (rrc, remote, _) = graph_and_monitors(namespaces, other_ros_domain_id, "local")
+    (grc, _, gerr), (lrc, local, lerr), (rrc, remote, _) = graph_and_monitors(namespaces, other_ros_domain_id, "local")
     assert grc == 0, gerr[-2000:]
-    assert lrc == 0 and local
+    assert lrc == 0 and local, lerr[-2000:]
     assert rrc == 130 and remote == []
 
 
