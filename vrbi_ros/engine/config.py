@@ -27,7 +27,7 @@ from typing import Any, Mapping
 
 import yaml
 
-__all__ = ["ConfigError", "param", "from_mapping", "load", "to_mapping", "describe"]
+__all__ = ["ConfigError", "param", "from_mapping", "load", "read_yaml", "to_mapping", "describe"]
 
 
 class ConfigError(ValueError):
@@ -171,8 +171,9 @@ def from_mapping(cls: type, mapping: Mapping[str, Any], *, source: str = "<confi
     return obj
 
 
-def load(cls: type, path: str | Path, *, section: str | None = None) -> Any:
-    """Load ``cls`` from the YAML file ``path`` (optionally from one top-level ``section``)."""
+def read_yaml(path: str | Path) -> Any:
+    """The YAML document of ``path`` (an empty file gives ``{}``); ConfigError naming the file
+    if it cannot be read or is not valid YAML."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -182,8 +183,13 @@ def load(cls: type, path: str | Path, *, section: str | None = None) -> Any:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-    if data is None:
-        data = {}
+    return {} if data is None else data
+
+
+def load(cls: type, path: str | Path, *, section: str | None = None) -> Any:
+    """Load ``cls`` from the YAML file ``path`` (optionally from one top-level ``section``)."""
+    path = Path(path)
+    data = read_yaml(path)
     if section is not None:
         if not isinstance(data, Mapping) or section not in data:
             raise ConfigError(f"{path}: missing top-level section '{section}'")

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 import numpy as np
 import yaml
 
-from vrbi_ros.engine.config import ConfigError, from_mapping, param
+from vrbi_ros.engine.config import ConfigError, from_mapping, param, read_yaml
 from vrbi_ros.engine.paths import config_dir
 
 if TYPE_CHECKING:  # motion imports this module; ProcessingConfig is imported where it is used
@@ -615,15 +615,7 @@ def _check_order(order, name: str) -> int:
 
 def _read_settings(path: Path):
     """The YAML mapping of a settings file (``None`` -> empty), as config.load reads it."""
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read configuration: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-    return {} if data is None else data
+    return read_yaml(path)
 
 
 def _processing_class():
