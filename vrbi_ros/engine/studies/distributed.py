@@ -15,13 +15,26 @@ Each worker process (thread, on a multi-threaded worker) keeps one Simulation ca
 track-bridge system and its structure inverse (about 2 s and 60 MB for a 15-car map)
 are built once per worker and reused by every speed.  Workers report their steps through
 Dask events (``log_event``) so that a progress bar can move within long runs.
+
+What a task ships, and what a worker reads: the batch's scenarios (data), whose records,
+vertical record, zones' records, vehicle and track-bridge YAML are names - bundled names
+and presets, which a worker reads from its own install, or file paths, which it opens
+itself.  A worker of an external cluster runs in its own working directory, so the paths
+the client names relatively are sent absolute (:func:`for_workers`; the runs' keys and
+results keep the names as given), and each worker checks once that its install (engine
+code and ``config/``) is the client's (:func:`install_digest`) before it computes anything:
+a worker of another version would otherwise give numbers that the client caches under its
+own key.  Results come back as data; the client alone writes the cache and the outputs.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import logging
 import threading
 import uuid
+from pathlib import Path
 
 from .maps import MapBatch, run_map_batch
 
@@ -55,13 +68,17 @@ def run_on_dask(batches: list[MapBatch], on_result, *, workers: int | None = Non
             client.subscribe_topic(topic, lambda event: on_progress(*event[1]))
         info = {"workers": len(client.scheduler_info()["workers"]), "scheduler": client.scheduler.address}
         by_future = {}
+        digest = install_digest()
         for batch in sorted(batches, key=lambda b: (-b.estimated_steps, b.sort_key())):
-            fut = client.submit(_task, batch, topic if on_progress is not None else None,
+            fut = client.submit(_task, for_workers(batch), topic if on_progress is not None else None, digest,
                                 key=f"vrbi-map-batch-{batch.key}", priority=batch.estimated_steps, pure=False)
             futures.append(fut)
             by_future[fut.key] = batch
         for fut in as_completed(futures):
-            on_result(by_future[fut.key], fut.result())
+            batch, results = by_future[fut.key], fut.result()
+            for run, res in zip(batch.runs, results):
+                res["record"] = run.record               # the name as given, not the path sent
+            on_result(batch, results)
         return info
     finally:
         if futures:
@@ -76,11 +93,68 @@ def run_on_dask(batches: list[MapBatch], on_result, *, workers: int | None = Non
             cluster.close()
 
 
-def _task(batch: MapBatch, topic: str | None) -> list[dict]:
-    """Runs on a worker: :func:`run_map_batch` with this worker thread's cache."""
+def _absolute(name: str | None, presets=()) -> str | None:
+    """``name`` made absolute if it is a relative path to a file here (as the readers take
+    it: a file first, except a preset name), else unchanged."""
+    if not name or name in presets:
+        return name
+    p = Path(name)
+    return str(p.absolute()) if not p.is_absolute() and p.is_file() else name
+
+
+def for_workers(batch: MapBatch) -> MapBatch:
+    """``batch`` as it is sent to the workers: every file its scenarios name by a path relative
+    to the client's working directory (record, vertical record, zones' records, vehicle and
+    track-bridge YAML) given absolute, so that a worker started elsewhere opens the same file
+    (on a shared file system); bundled names and presets unchanged.  Keys and batch key stay."""
+    from ..excitation import ZONES
+    from ..vehicle import VEHICLE_PRESETS
+
+    runs = []
+    for run in batch.runs:
+        sc = run.scenario
+        ex = sc.excitation
+        zones = {z: getattr(ex, z) for z in ZONES}
+        zones = {z: dataclasses.replace(v, record=_absolute(v.record)) for z, v in zones.items()
+                 if _absolute(v.record) != v.record}
+        changes = {"record": _absolute(sc.record), "vertical_record": _absolute(sc.vertical_record),
+                   "vehicle": _absolute(sc.vehicle, VEHICLE_PRESETS), "track_bridge": _absolute(sc.track_bridge)}
+        changes = {k: v for k, v in changes.items() if v != getattr(sc, k)}
+        if zones:
+            changes["excitation"] = dataclasses.replace(ex, **zones)
+        runs.append(dataclasses.replace(run, scenario=dataclasses.replace(sc, **changes)) if changes else run)
+    return MapBatch(tuple(runs))
+
+
+def install_digest() -> str:
+    """SHA-256 of this process's vrbi_ros as a map's numbers depend on it: the engine's source
+    (``*.py``) and the files of ``config/`` (bundled records, track-bridge and vehicle YAML; as
+    setup.py installs them: hidden files left out), by their paths relative to their folders."""
+    from ..paths import config_dir
+
+    h = hashlib.sha256()
+    for root, pattern in ((Path(__file__).resolve().parents[1], "*.py"), (config_dir(), "*")):
+        for p in sorted(root.rglob(pattern)):
+            rel = p.relative_to(root)
+            if p.is_file() and "__pycache__" not in rel.parts and not any(x.startswith(".") for x in rel.parts):
+                h.update(str(rel).encode())
+                h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _task(batch: MapBatch, topic: str | None, digest: str | None = None) -> list[dict]:
+    """Runs on a worker: :func:`run_map_batch` with this worker thread's cache, once the
+    worker's install is found to be the client's (``digest``, :func:`install_digest`)."""
     from ..threads import engine_threads
 
     engine_threads(1)
+    if digest is not None:
+        mine = getattr(_local, "digest", None)
+        if mine is None:
+            mine = _local.digest = install_digest()
+        if mine != digest:
+            raise ValueError(f"a Dask worker's vrbi_ros (engine code or config/) differs from the client's "
+                             f"({_where()}): install the same version on every worker and restart it (docs/maps.md)")
     cache = getattr(_local, "cache", None)
     if cache is None:
         cache = _local.cache = {}
@@ -93,3 +167,13 @@ def _task(batch: MapBatch, topic: str | None) -> list[dict]:
             if i % PROGRESS_EVERY == 0 or i == n:
                 worker.log_event(topic, [batch.key, int(i)])
     return run_map_batch(batch, cache=cache, progress=progress)
+
+
+def _where() -> str:
+    """This worker's address and host, for messages ("not on a worker" outside one)."""
+    import socket
+    try:
+        from distributed import get_worker
+        return f"worker {get_worker().address} on {socket.gethostname()}"
+    except (ImportError, ValueError):
+        return "not on a worker"
