@@ -38,14 +38,16 @@ def safety_map(m, title: str, path: Path) -> str:
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 5.2), sharey=True)
     ve, pe = _edges(v), _edges(p)
     # (a) max YQ: cells coloured by value; the scale runs to 2.5 once the map reaches 1.5 (so 1.5 and
-    # 2.0 read the same in every such map), else to the map's maximum, with thin labelled contours
+    # 2.0 read the same in every such map; larger values, up to the huge ratios of an unloaded wheel,
+    # take the colour of the top, shown by the colour bar's arrow), else to the map's maximum, with
+    # thin labelled contours
     peak = float(np.nanmax(yq)) if yq.size else 0.0
-    top = max(2.5, peak, 1.25 * limits[-1]) if peak > limit else max(peak * 1.05, 1e-6)
+    top = max(2.5, 1.25 * limits[-1]) if peak > limit else max(peak * 1.05, 1e-6)
     mesh = a1.pcolormesh(ve, pe, yq.T, cmap="viridis", vmin=0.0, vmax=top, shading="flat")
-    fig.colorbar(mesh, ax=a1, label="maximum YQ [-]")
+    fig.colorbar(mesh, ax=a1, label="maximum YQ [-]", extend="max" if peak > top else "neither")
     if v.size > 1 and p.size > 1:
         if peak > 0:
-            cs = a1.contour(v, p, yq.T, levels=6, colors="white", linewidths=0.6, alpha=0.8)
+            cs = a1.contour(v, p, np.minimum(yq, top).T, levels=6, colors="white", linewidths=0.6, alpha=0.8)
             a1.clabel(cs, fmt="%.2g", fontsize=7)
         reached = [lv for lv in limits if lv < peak]
         if reached:
@@ -100,12 +102,13 @@ def criterion_map(m, title: str, path: Path, *, label: str) -> str:
     ve, pe = _edges(v), _edges(p)
     peak = float(np.nanmax(z)) if z.size and np.isfinite(z).any() else 0.0
     low = min(0.0, float(np.nanmin(z))) if z.size and np.isfinite(z).any() else 0.0
-    top = max(peak, 1.25 * limit) if peak > limit else max(peak * 1.05, limit * 1e-3, 1e-6)
+    # beyond the limit the scale stops at twice it (larger peaks take the top colour, the bar's arrow)
+    top = (max(2.0 * limit, low + 1e-6) if limit > 0 else peak) if peak > limit else max(peak * 1.05, limit * 1e-3, 1e-6)
     mesh = a1.pcolormesh(ve, pe, z.T, cmap="viridis", vmin=low, vmax=top, shading="flat")
-    fig.colorbar(mesh, ax=a1, label=label)
+    fig.colorbar(mesh, ax=a1, label=label, extend="max" if peak > top else "neither")
     if v.size > 1 and p.size > 1:
         if peak > low:
-            cs = a1.contour(v, p, z.T, levels=6, colors="white", linewidths=0.6, alpha=0.8)
+            cs = a1.contour(v, p, np.minimum(z, top).T, levels=6, colors="white", linewidths=0.6, alpha=0.8)
             a1.clabel(cs, fmt="%.2g", fontsize=7)
         if low < limit < peak:
             cs = a1.contour(v, p, z.T, levels=[limit], colors=["red"], linewidths=2)
