@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -141,22 +142,29 @@ def test_second_run_uses_the_cache(reference, tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_interrupted_map_resumes(reference, tmp_path, sig):
-    """Stop the command (SIGTERM or SIGINT) once two runs are cached: it exits with status 130 and
-    leaves only whole cache files; run again, it computes only what is missing and ends with the
-    same files as an uninterrupted map."""
+    """Stop the command once two runs are cached - SIGTERM to the command (as ``kill`` does),
+    SIGINT to its whole process group, Dask's worker processes included (as a terminal's Ctrl-C
+    does): it exits with status 130, says how to resume, prints no traceback (the workers leave
+    the signal to the client) and leaves only whole cache files; run again, it computes only
+    what is missing and ends with the same files as an uninterrupted map."""
     out, _ = reference
     cmd = [sys.executable, "-m", "vrbi_ros.cli.main", "map", *SMALL, "--out", str(tmp_path), "--workers", "1",
            "--no-figures", "--quiet"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # as in a terminal
     cache = tmp_path / "cache"
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and proc.poll() is None and len(finished(cache)) < 2:
         time.sleep(0.05)
     assert proc.poll() is None, "the map finished before it could be interrupted"
-    proc.send_signal(sig)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert "interrupted" in err
+    assert "interrupted" in err and "the same command resumes" in err, err
+    assert "Traceback" not in err, err
     done = len(finished(cache))
     assert 2 <= done < 8
     assert sorted(cache.iterdir()) == finished(cache)                           # no half-written file

@@ -196,6 +196,11 @@ def run(args: argparse.Namespace) -> int:
         try:
             info = _run_on_dask(batches, on_result, workers=None if args.scheduler else workers,
                                 scheduler=args.scheduler, on_progress=progress.steps)
+        except KeyboardInterrupt:
+            progress.close()
+            print(f"vrbi map: {len(results)} of {len(plan.runs)} runs are cached in {out / 'cache'}; "
+                  "the same command resumes from them", file=sys.stderr, flush=True)
+            raise
         finally:
             progress.close()
             if previous is not None:

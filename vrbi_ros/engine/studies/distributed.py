@@ -29,9 +29,11 @@ own key.  Results come back as data; the client alone writes the cache and the o
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import logging
+import signal
 import threading
 import uuid
 from pathlib import Path
@@ -58,8 +60,9 @@ def run_on_dask(batches: list[MapBatch], on_result, *, workers: int | None = Non
     if scheduler:
         client = Client(scheduler, timeout="30s")
     else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)  # HTTP routes on a free port
+        with _workers_ignore_sigint():
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR)  # HTTP routes on a free port
         client = Client(cluster)
     futures = []
     try:
@@ -91,6 +94,22 @@ def run_on_dask(batches: list[MapBatch], on_result, *, workers: int | None = Non
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Start local worker processes with SIGINT ignored (the disposition survives their exec,
+    and Python then installs no KeyboardInterrupt handler): a terminal's Ctrl-C reaches the
+    whole process group, and only the client is to act on it - it cancels the tasks and closes
+    the cluster, which stops the workers - instead of every worker printing a traceback."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _absolute(name: str | None, presets=()) -> str | None:
