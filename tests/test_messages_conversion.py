@@ -182,18 +182,22 @@ def test_derailment_status_from_tracker():
     H[1, 2, 1] = 1.12e5                                   # YQ = 1.6: possible derailment at t = 0.005
     tracker.update(0.005, V, H)
     msg = M.derailment_status_to_msg(tracker.summary(), 1, 0.005, "run")
-    assert (msg.level, msg.car, msg.wheelset, msg.time_s, msg.seq, msg.run_id) == (1, 1, 2, 0.005, 1, "run")
+    # the index [1, 2] of the tracker is car 2, wheelset 3 in the message (numbers from 1)
+    assert (tracker.summary().car, tracker.summary().wheelset) == (1, 2)
+    assert (msg.level, msg.car, msg.wheelset, msg.time_s, msg.seq, msg.run_id) == (1, 2, 3, 0.005, 1, "run")
+    assert M.derailment_status_worst(msg) == {"car": 2, "wheelset": 3, "time_s": 0.005}
     assert msg.max_yq == pytest.approx(1.6, rel=1e-12) and not msg.jump_detected
     empty = M.derailment_status_to_msg(safety.SafetyTracker(0).summary(), 0, 0.0, "")
-    assert (empty.max_yq, empty.level, empty.car) == (0.0, 0, 0)
+    assert (empty.max_yq, empty.level, empty.car, empty.wheelset) == (0.0, 0, 0, 0)       # 0: no place yet
+    assert M.derailment_status_worst(empty) is None
 
 
 # ----------------------------------------------------------------------------- running-safety criteria
 def criteria_run(speed=50.0, limits=None, lift=True):
-    """A CriteriaTracker over 40 steps (dt 5 ms) of 2 cars at V = 70 kN: the left wheel of car 0,
-    wheelset 1 takes H = 40 kN from step 10 (Y/Q 0.57, below every default limit); with ``lift``
-    the right wheel of car 1, wheelset 2 is off the rail (V = -1 kN) for steps 20..22, which
-    exceeds every default limit at t = 0.1 s."""
+    """A CriteriaTracker over 40 steps (dt 5 ms) of 2 cars at V = 70 kN: the left wheel of car 1,
+    wheelset 2 (index [0, 1, 0]) takes H = 40 kN from step 10 (Y/Q 0.57, below every default
+    limit); with ``lift`` the right wheel of car 2, wheelset 3 (index [1, 2, 1]) is off the rail
+    (V = -1 kN) for steps 20..22, which exceeds every default limit at t = 0.1 s."""
     from vrbi_ros.engine.criteria import CriteriaConfig, CriteriaTracker
 
     cfg = CriteriaConfig(**(limits or {}))
@@ -235,7 +239,9 @@ def test_criteria_report_round_trip_through_derailment_status(speed, limits, lif
     yq, lift_off, wheel = (msg.criteria[CRITERIA.index(c)] for c in ("yq", "lift_off", "wheel_yq"))
     if lift:
         assert lift_off.peak == 0.015 and lift_off.peak_located
-        assert (lift_off.peak_car, lift_off.peak_wheelset, lift_off.peak_side) == (1, 2, lift_off.SIDE_RIGHT)
+        assert (lift_off.peak_car, lift_off.peak_wheelset, lift_off.peak_side) == (2, 3, lift_off.SIDE_RIGHT)
+        assert (lift_off.first_car, lift_off.first_wheelset) == (2, 3)
+        assert report["lift_off"]["peak_at"]["car"] == 2 and report["lift_off"]["peak_at"]["wheelset"] == 3
         assert yq.peak == 2.0 and yq.peak_side == yq.SIDE_WHEELSET
     else:
         assert lift_off.has_peak and lift_off.peak == 0.0 and not lift_off.peak_located

@@ -55,6 +55,50 @@ def test_watch_reports_every_criterion_and_which_tripped_first():
     assert "EXCEEDED" in text and "0.1429" in text and "n/a" not in text
 
 
+def test_cars_and_wheelsets_are_numbered_from_1_in_records_and_dashboard():
+    """Exact answer: 2 cars, only the right wheel of array position [1, 2] takes lateral force
+    (Y/Q 0.2 at t = 0.005 s, an unloading of 0.2 against a 0.1 limit on the left wheel there):
+    the status record (what --json-lines prints and --json ends with) says car 2, wheelset 3, the
+    criteria's places too, and so do the dashboard's row, its alert and its criteria table; a
+    status that names no place yet (0) gives null, not car 0."""
+    import json
+
+    from rich.console import Console
+
+    V = np.full((2, 2, 4, 2), 7.0e4)
+    H = np.zeros((2, 2, 4, 2))
+    H[1, 1, 2, 1] = 1.4e4
+    V[1, 1, 2, 0] = 5.6e4
+    tracker = CriteriaTracker(CriteriaConfig(unloading=0.1), dt=0.005, speed=10.0, Q0=V[0], shape=(2, 4, 2))
+    yq = safety.SafetyTracker(2)
+    watch = Watch()
+    none_yet = watch.on_status(M.derailment_status_to_msg(yq.summary(), 0, 0.0, "r"))
+    assert (none_yet["car"], none_yet["wheelset"]) == (None, None)
+    for k in range(2):
+        tracker.update_batch([0.005 * k], V[k:k + 1], H[k:k + 1])
+        yq.update(0.005 * k, V[k], H[k])
+        res = safety.wheelset_yq(V[k], H[k])
+        watch.on_safety(M.wheelset_safety_to_msg(k, 0.005 * k, res.yq, res.syq, res.level, 0.0, 0,
+                                                 criteria_report=tracker.report()))
+    rec = watch.on_status(M.derailment_status_to_msg(yq.summary(), 1, 0.005, "r", tracker.report()))
+    assert (yq.summary().car, yq.summary().wheelset) == (1, 2)                       # the engine's indices
+    assert (rec["car"], rec["wheelset"], rec["time_s"]) == (2, 3, 0.005)
+    assert rec["max_yq"] == pytest.approx(0.2, rel=1e-15)                              # |H / V| of the right wheel
+    first = rec["criteria"]["unloading"]["first_exceedance"]
+    assert (first["car"], first["wheelset"], first["wheel"]) == (2, 3, "left")
+    assert rec["criteria"]["yq"]["peak_at"]["car"] == 2 and rec["criteria"]["yq"]["peak_at"]["wheelset"] == 3
+    line = json.loads(json.dumps(watch.ready(force=True)[-1]))                      # as --json-lines prints it
+    assert (line["car"], line["wheelset"]) == (2, 3)
+    assert (watch.final()["car"], watch.final()["wheelset"]) == (2, 3)              # --json
+    console = Console(record=True, width=200)
+    console.print(watch.view())
+    text = console.export_text()
+    rows = [[c.strip() for c in r.split("│")[1:-1]] for r in text.splitlines() if r.count("│") == 6]
+    rows = [r for r in rows if r[0].isdigit()]                                       # the cars' table
+    assert [r[:3] for r in rows] == [["1", "1", "0.0000"], ["2", "3", "0.2000"]], text   # car, worst wheelset, YQ
+    assert "at car 2, wheelset 3" in text and "car 2, ws 3" in text and "car 0" not in text
+
+
 def test_json_and_json_lines_exclude_each_other():
     from vrbi_ros.cli.main import build_parser
 

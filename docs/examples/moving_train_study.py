@@ -15,7 +15,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
 from vrbi_ros.engine.studies.scenario import load_scenario  # noqa: E402
@@ -41,12 +40,12 @@ def main(out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     path = write_run(out / "moving_train.nc", result, {"summary": s})
     ds = xr.open_dataset(path, engine="scipy")
-    worst = ds["yq"].max(dim="time")
-    car, wheelset = (int(v) for v in np.unravel_index(int(np.argmax(worst.values)), worst.shape))
-    yq = ds["yq"].isel(car=car, wheelset=wheelset)
+    # the summary and the file's coordinates number cars and wheelsets alike, from 1 (car 1 leads)
+    car, wheelset = s["worst"]["car"], s["worst"]["wheelset"]
+    yq = ds["yq"].sel(car=car, wheelset=wheelset)
     # 4. A figure: YQ of the worst wheelset against time, with the paper's limits
     fig, ax = plt.subplots(figsize=(8, 3.5), layout="constrained")
-    ax.plot(ds["time"], yq, lw=0.8, label=f"car {car + 1}, wheelset {wheelset + 1}")
+    ax.plot(ds["time"], yq, lw=0.8, label=f"car {car}, wheelset {wheelset}")
     for limit, style in ((1.5, "--"), (2.0, ":")):
         ax.axhline(limit, color="k", ls=style, lw=0.8, label=f"YQ = {limit} (Yang & Wu 2002)")
     ax.set_xlabel("time from the static start [s]")

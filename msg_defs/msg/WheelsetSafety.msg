@@ -1,8 +1,9 @@
 # Derailment safety indices per wheelset at one simulation step.
 # Array index orders are those of ContactForces:
-#   per wheelset (yq, level):  index = car * wheelsets_per_car + wheelset
-#   per wheel (syq):           index = ((car * wheelsets_per_car + wheelset) * 2 + side), side 0 left, 1 right
-#   car and wheelset counted from 0 at the head of the train.
+#   per wheelset (yq, level):  index = (car - 1) * wheelsets_per_car + (wheelset - 1)
+#   per wheel (syq):           index = ((car - 1) * wheelsets_per_car + (wheelset - 1)) * 2 + side, side 0 left, 1 right
+#   car and wheelset: their numbers from 1 (car 1 leads, wheelsets 1-4 front to rear), as every
+#   output names them; the index itself is a 0-based array position.
 
 uint8 LEVEL_SAFE = 0                  # YQ below the possible-derailment threshold
 uint8 LEVEL_POSSIBLE_DERAILMENT = 1   # YQ above the possible-derailment threshold
@@ -16,7 +17,7 @@ float64 time_s                  # [s] simulation time of the sample (same instan
 uint32 cars                     # [-] number of cars in the train
 uint32 wheelsets_per_car        # [-] wheelsets per car (4)
 
-float64[] yq                    # [-] derailment index YQ per wheelset (dimensionless), index car*wheelsets_per_car+wheelset
+float64[] yq                    # [-] derailment index YQ per wheelset (dimensionless), index (car-1)*wheelsets_per_car+(wheelset-1)
 float64[] syq                   # [-] per-wheel index (dimensionless), index order of ContactForces
 uint8[] level                   # [-] per-wheelset safety level, one of the LEVEL_* constants
 

@@ -82,8 +82,11 @@ def test_unloading_and_lift_off():
     tr.update_batch(np.arange(20) * DT, V, H)
     rep = tr.report()
     assert rep["lift_off"]["peak"] == pytest.approx(3 * DT)
-    assert rep["lift_off"]["first_exceedance"] == {"car": 0, "wheelset": 2, "wheel": "right", "time_s": 10 * DT,
+    # the wheel at index [0, 2, 1] is named by number: car 1, wheelset 3, right
+    assert rep["lift_off"]["first_exceedance"] == {"car": 1, "wheelset": 3, "wheel": "right", "time_s": 10 * DT,
                                                    "x_m": None}
+    assert rep["unloading"]["first_exceedance"] == {"car": 1, "wheelset": 2, "wheel": "left", "time_s": 5 * DT,
+                                                    "x_m": None}
     assert rep["unloading"]["first_exceedance"]["time_s"] == 5 * DT
     assert first_tripped(rep) == {"criterion": "unloading", "time_s": 5 * DT}
 

@@ -176,6 +176,38 @@ def test_simulate_cli_json_and_outputs(capsys, tmp_path):
     assert "criterion_wheel_yq" not in data                                  # cars at rest: not applicable
 
 
+def test_the_worst_wheelset_has_one_number_in_summary_json_and_netcdf(capsys, tmp_path):
+    """Exact answer: 2 moving cars, 0.3 s at 25 gal: the human summary's "car K, wheelset W" are
+    --json's worst.car / worst.wheelset, numbers from 1; the criterion yq peaks at the same place
+    (the same first maximum); the NetCDF's coordinates are car 1, 2 and wheelset 1..4, and its YQ
+    at coordinate (K, W) - array position [K - 1, W - 1], max_yq_per_wheelset's (K - 1) 4 + W - 1 -
+    is the summary's max_yq at its time."""
+    xr = pytest.importorskip("xarray")
+    argv = ["simulate", "moving_train", "--cars", "2", "--duration", "0.3", "--pga", "25", "--quiet"]
+    assert main(argv + ["--json", "--out", str(tmp_path)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert main(argv) == 0
+    human = capsys.readouterr().out
+    w = s["worst"]
+    car, wheelset = w["car"], w["wheelset"]
+    assert car in (1, 2) and wheelset in (1, 2, 3, 4)
+    assert f"max YQ {s['max_yq']:.4f} ({s['level']}) at car {car}, wheelset {wheelset}, t = {w['time_s']:.3f} s" in human
+    peak = s["criteria"]["yq"]["peak_at"]
+    assert (peak["car"], peak["wheelset"], peak["time_s"]) == (car, wheelset, w["time_s"])
+    assert f"at car {car}, wheelset {wheelset}, t = {w['time_s']:.3f} s" in human.split("running-safety")[1]
+    assert s["max_yq_per_wheelset"][(car - 1) * 4 + (wheelset - 1)] == s["max_yq"]
+    nc = [p for p in s["outputs"] if p.endswith(".nc")][0]
+    from vrbi_ros.io.netcdf import read_run
+    data = read_run(nc)
+    assert data["car"].tolist() == [1, 2] and data["wheelset"].tolist() == [1, 2, 3, 4]
+    step = int(round(w["time_s"] / s["dt_s"]))
+    assert data["yq"][step, car - 1, wheelset - 1] == pytest.approx(s["max_yq"], rel=1e-12)
+    with xr.open_dataset(nc, engine="scipy") as ds:
+        assert ds["car"].values.tolist() == [1, 2] and ds["wheelset"].values.tolist() == [1, 2, 3, 4]
+        assert float(ds["yq"].sel(car=car, wheelset=wheelset).max()) == pytest.approx(s["max_yq"], rel=1e-12)
+        assert json.loads(ds.attrs["summary"])["worst"]["car"] == car
+
+
 def test_energy_and_limits_on_the_command_line(capsys):
     """--energy gives the balance in the summary; --limit yq=0.02 makes the paper's index trip
     first, at the first step its YQ exceeds 0.02 (a low limit on purpose)."""

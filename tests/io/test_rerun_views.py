@@ -65,12 +65,13 @@ def synthetic_run(steps: int = STEPS) -> list[tuple[str, str, dict]]:
 
 
 def yq_of(fields_list) -> dict[str, list[float]]:
-    """entity -> YQ values in order, as logged."""
+    """entity -> YQ values in order, as logged: array position i is car i // PER_CAR + 1,
+    wheelset i % PER_CAR + 1 (numbers from 1)."""
     out: dict[str, list[float]] = {}
     for _, type_name, f in fields_list:
         if type_name == "WheelsetSafety":
             for i, value in enumerate(f["yq"]):
-                out.setdefault(f"/yq/car_{i // PER_CAR:02d}/wheelset_{i % PER_CAR}", []).append(value)
+                out.setdefault(f"/yq/car_{i // PER_CAR + 1:02d}/wheelset_{i % PER_CAR + 1}", []).append(value)
     return out
 
 
@@ -106,9 +107,9 @@ def expected_entities() -> set[str]:
            "/ground/velocity", "/ground/displacement", "/bridge/midspan/displacement",
            "/bridge/midspan/acceleration", "/bridge/midspan/torsion", "/bridge/ballast/relative_displacement",
            "/bridge/ballast/limit"}
-    for car in range(CARS):
+    for car in range(1, CARS + 1):                    # numbers from 1: car_01 .. car_03, wheelset_1 .. 4
         out |= {f"/train/car_{car:02d}", f"/train/car_{car:02d}/wheelsets"}
-        for ws in range(PER_CAR):
+        for ws in range(1, PER_CAR + 1):
             out |= {f"/yq/car_{car:02d}/wheelset_{ws}", f"/forces/vertical/car_{car:02d}/wheelset_{ws}",
                     f"/forces/lateral/car_{car:02d}/wheelset_{ws}"}
     return out
@@ -125,11 +126,12 @@ def test_synthetic_run_to_rrd(tmp_path):
     chunks = read_rrd(path)
     missing = expected_entities() - set(chunks)
     assert not missing, f"entities missing from the .rrd: {sorted(missing)}"
+    assert not [e for e in chunks if "car_00" in e or e.endswith("wheelset_0")]     # nothing numbered from 0
     for entity, values in yq_of(run).items():
         assert scalar_values(chunks[entity]) == pytest.approx(values, rel=1e-15), entity
     assert scalar_values(chunks["/yq/limits/possible_derailment"]) == [1.5] * STEPS
     assert scalar_values(chunks["/yq/limits/derailment"]) == [2.0] * STEPS
-    forces = scalar_values(chunks["/forces/vertical/car_02/wheelset_3"])
+    forces = scalar_values(chunks["/forces/vertical/car_03/wheelset_4"])     # the last wheelset: wheels 22, 23
     assert len(forces) == STEPS and forces[0] == [70e3 + 10.0 * 22, 70e3 + 10.0 * 23]     # (left, right)
     timelines = {name for entity_chunks in chunks.values() for c in entity_chunks for name in c.timeline_names}
     assert timelines == {TIMELINE}
@@ -140,6 +142,7 @@ def test_synthetic_run_to_rrd(tmp_path):
     assert len(texts) == 3                     # two statuses and the end of stream (chunks not in time order)
     assert sum(t.startswith("end of stream /vrbi/wheelset_safety: 60 samples") for t in texts) == 1
     assert sum(t.startswith("derailment: max YQ") for t in texts) == 2
+    assert sum(", car 1 wheelset 2" in t for t in texts) == 2                   # the statuses' numbers as they are
     info = [t for c in chunks["/run/info"] for t in c.to_record_batch().column("TextDocument:text").to_pylist()]
     assert len(info) == 1 and "| excitation | fixed-approaches |" in info[0][0]   # the model of the run
 
@@ -188,7 +191,7 @@ def test_scene_colours_and_magnification(tmp_path):
     log_run(path, run, magnification=magnification, scene_interval_s=interval)
     chunks = read_rrd(path)
     colors, times = [], []
-    for chunk in chunks["/train/car_01"]:
+    for chunk in chunks["/train/car_02"]:                 # the second car: array positions PER_CAR .. 2 PER_CAR - 1
         batch = chunk.to_record_batch()
         colors += batch.column("Boxes3D:colors").to_pylist()
         times += [v.total_seconds() if hasattr(v, "total_seconds") else v * 1e-9
@@ -222,6 +225,52 @@ def test_inputs_rclpy_and_dicts_give_the_same_rrd_entities(tmp_path):
     a, b = read_rrd(tmp_path / "dicts.rrd"), read_rrd(tmp_path / "rclpy.rrd")
     assert set(a) == set(b)
     assert scalar_values(a["/yq/car_02/wheelset_1"]) == pytest.approx(scalar_values(b["/yq/car_02/wheelset_1"]))
+
+
+@pytest.mark.ros
+def test_the_status_names_the_entity_that_holds_the_worst_wheelset(tmp_path):
+    """Exact answer: 2 cars at V = 70 kN; only the right wheel of array position [1, 2] - car 2,
+    wheelset 3 - takes lateral force, H = 7 kN * (k + 1) at step k (YQ 0.1 (k + 1), the worst at
+    step 4: 0.5).  The messages as the monitor builds them: the status says car 2, wheelset 3;
+    the .rrd's ``/yq/car_02/wheelset_3`` holds that wheelset's YQ, 0.1 .. 0.5 (every other
+    wheelset 0), its maximum is the status's max_yq; the status log and the 3-D labels name car 2,
+    wheelset 3 alike."""
+    from vrbi_ros.engine import safety
+    from vrbi_ros.io import messages as M
+
+    cars, steps = 2, 5
+    tracker = safety.SafetyTracker(cars)
+    views = RerunViews.create(rrd_path=tmp_path / "worst.rrd", scene_interval_s=0.0)
+    status = None
+    for k in range(steps):
+        t = k * DT
+        V, H = np.full((cars, PER_CAR, 2), 7.0e4), np.zeros((cars, PER_CAR, 2))
+        H[1, 2, 1] = 7.0e3 * (k + 1)
+        x = 100.0 - 25.0 * np.arange(cars)[:, None] - np.array([2.5, 5.0, 20.0, 22.5])[None, :]
+        res = safety.wheelset_yq(V, H)
+        tracker.update(t, V, H)
+        s = tracker.summary()
+        views.log_message("ContactForces", M.contact_forces_to_msg(k, t, V, H, x, run_id="r"))
+        views.log_message("WheelsetSafety", M.wheelset_safety_to_msg(k, t, res.yq, res.syq, res.level, s.max_yq,
+                                                                     s.level, run_id="r"))
+        status = M.derailment_status_to_msg(s, k, t, "r")
+        views.log_message("DerailmentStatus", status)
+    views.close()
+    assert (tracker.summary().car, tracker.summary().wheelset) == (1, 2)           # the engine's indices
+    worst = M.derailment_status_worst(status)
+    assert worst == {"car": 2, "wheelset": 3, "time_s": 4 * DT}                     # the numbers a user sees
+    chunks = read_rrd(tmp_path / "worst.rrd")
+    entity = f"/yq/car_{worst['car']:02d}/wheelset_{worst['wheelset']}"
+    assert entity == "/yq/car_02/wheelset_3"
+    assert scalar_values(chunks[entity]) == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5], rel=1e-14)
+    assert max(scalar_values(chunks[entity])) == pytest.approx(status.max_yq, rel=1e-15)
+    others = [e for e in chunks if e.startswith("/yq/car_") and e != entity]
+    assert len(others) == cars * PER_CAR - 1 and all(max(scalar_values(chunks[e])) == 0.0 for e in others)
+    texts = [t[0] for c in chunks["/run/status"] for t in c.to_record_batch().column("TextLog:text").to_pylist()]
+    assert len(texts) == steps and all(t.endswith(", car 2 wheelset 3") for t in texts)
+    labels = [label for c in chunks["/train/car_02/wheelsets"]
+              for row in c.to_record_batch().column("Points3D:labels").to_pylist() if row for label in row]
+    assert "car 2 wheelset 3" in labels and "car 2 wheelset 0" not in labels
 
 
 @pytest.mark.ros

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -33,6 +34,7 @@ import pytest
 
 pytest.importorskip("vrbi_msgs.msg")
 
+from vrbi_ros.engine.numbering import index  # noqa: E402
 from vrbi_ros.engine.studies.scenario import load_scenario  # noqa: E402
 from vrbi_ros.engine.studies.simulate import Simulation  # noqa: E402
 from vrbi_ros.nodes.qos import STREAMS, TOPICS  # noqa: E402
@@ -97,7 +99,7 @@ def check_criteria(got: dict, batch: dict) -> None:
             if (ga["car"], ga["wheelset"], ga["wheel"]) != (wa["car"], wa["wheelset"], wa["wheel"]):
                 i = int(round(ga["time_s"] / dt))
                 side = () if ga["wheel"] is None else (("left", "right").index(ga["wheel"]),)
-                value = signals[name][(i, ga["car"], ga["wheelset"]) + side]
+                value = signals[name][(i, index(ga["car"]), index(ga["wheelset"])) + side]   # numbers -> indices
                 target = w["peak"] if key == "peak_at" else w["limit"]
                 assert value == pytest.approx(target, rel=1e-9, abs=1e-9) or (key == "first_exceedance"
                                                                               and value > target), \
@@ -122,7 +124,7 @@ def check_against_batch(summary: dict, batch: dict) -> None:
         # a tie within the last digits (the resting car's wheelsets 1 and 4 are symmetric: their maxima
         # differ by ~1e-13 relative, and the BLAS thread count decides which is the larger)
         per_car = len(batch["max_yq_per_wheelset"]) // batch["cars"]
-        assert batch["max_yq_per_wheelset"][worst[0] * per_car + worst[1]] == pytest.approx(
+        assert batch["max_yq_per_wheelset"][index(worst[0]) * per_car + index(worst[1])] == pytest.approx(
             batch["max_yq"], rel=1e-9, abs=0.0), (worst, batch["worst"])
     assert summary["worst"]["time_s"] == pytest.approx(batch["worst"]["time_s"], abs=1e-9)
     assert summary["linear_validity"] == batch["linear_validity"]
@@ -164,6 +166,20 @@ def rrd_yq_rows(rrd: Path) -> dict:
     return rows
 
 
+def rrd_yq_peaks(rrd: Path) -> dict:
+    """entity -> the largest YQ sample of each /yq/car_* entity of a .rrd."""
+    from rerun.chunk import RrdReader
+
+    peaks: dict[str, float] = {}
+    for chunk in RrdReader(str(rrd)).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path.startswith("/yq/car_") and "Scalars:scalars" in batch.schema.names:
+            values = [row[0] for row in batch.column("Scalars:scalars").to_pylist() if row is not None]
+            if values:
+                peaks[chunk.entity_path] = max(peaks.get(chunk.entity_path, -np.inf), max(values))
+    return peaks
+
+
 LOGGER_DELAY_S = 0.01    # [s] per message: the Rerun logger slowed down (4 streams: ~40 ms per step)
 
 
@@ -188,6 +204,12 @@ def test_multi_process_run_matches_the_batch_run(tmp_path):
     samples = batch["steps"] + 1
     if summary["rrd"] is not None:
         assert rrd_yq_rows(rrd) == {p: samples for p in rrd_yq_rows(rrd)} and len(rrd_yq_rows(rrd)) == 4
+        # one numbering: the JSON's worst wheelset (car 1 of 1) names the .rrd entity that holds its YQ
+        w, peaks = summary["worst"], rrd_yq_peaks(rrd)
+        assert w["car"] == 1 and w["wheelset"] in (1, 2, 3, 4)
+        assert set(peaks) == {f"/yq/car_01/wheelset_{k}" for k in (1, 2, 3, 4)}
+        assert peaks[f"/yq/car_{w['car']:02d}/wheelset_{w['wheelset']}"] == pytest.approx(summary["max_yq"],
+                                                                                          rel=1e-12)
         assert summary["stream_wall_time_s"] >= 0.9 * (samples - 32 - 8) * len(STREAMS) * LOGGER_DELAY_S
     if summary["bag"] is not None:
         reader = BagReader(bag)
@@ -261,6 +283,7 @@ def test_human_summary_and_default_paths(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = proc.stdout
     assert "max YQ" in out and "(safe)" in out and "messages lost: 0" in out and "linearity limit" in out
+    assert re.search(r"max YQ \d\.\d{4} \(safe\) at car 1, wheelset [1-4], t = ", out), out   # numbers from 1
     assert "/vrbi/contact_forces" in out and "resting_car_tcu068_80gal_" in out
     assert "running-safety criteria (vehicle shinkansen300):" in out and "tripped first: none" in out
     assert "wheel_yq     limit 0.8: not applicable (a sliding mean over a running distance needs" in out

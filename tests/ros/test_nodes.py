@@ -387,11 +387,15 @@ def test_monitor_levels_statuses_and_end(harness):
     assert [m.worst_level_so_far for m in safety_box] == [0, 0, 1, 2, 2]
     assert [(s.seq, s.level) for s in statuses] == [(0, 0), (1, 1), (2, 2), (3, 2)]
     final = statuses[-1]
-    assert (final.car, final.wheelset, final.time_s, final.current_time_s) == (0, 1, 0.015, 0.02)
+    # the wheelset at index [0, 1] of the forces is car 1, wheelset 2 in the status (numbers from 1)
+    assert (final.car, final.wheelset, final.time_s, final.current_time_s) == (1, 2, 0.015, 0.02)
     assert final.max_yq == pytest.approx(2.5, rel=1e-12) and final.run_id == "monitor-test"
     end = eos_of(eos, Q.WHEELSET_SAFETY)[0]
     assert (end.total_count, end.last_seq, end.reason) == (5, 4, "completed")
     assert diags[-1].status[0].level == DiagnosticStatus.ERROR          # derailment -> ERROR
+    values = {kv.key: kv.value for kv in diags[-1].status[0].values}
+    assert (values["car"], values["wheelset"]) == ("1", "2")
+    assert "at car 1, wheelset 2, t = 0.015 s" in diags[-1].status[0].message
     assert monitor.done and monitor.exit_code == 0
     assert monitor.runs.foreign == {"another-run": 7}
     assert {m.run_id for m in safety_box} | {m.run_id for m in statuses} == {"monitor-test"}
@@ -399,7 +403,7 @@ def test_monitor_levels_statuses_and_end(harness):
     assert (final.tripped_first, final.tripped_first_time_s) == ("yq", 0.01)
     report = M.criteria_report_from_msg(final)
     assert report["yq"]["peak"] == pytest.approx(2.5, rel=1e-12) and report["yq"]["peak_at"]["time_s"] == 0.015
-    assert report["yq"]["first_exceedance"] == {"car": 0, "wheelset": 1, "wheel": None, "time_s": 0.01, "x_m": 0.0}
+    assert report["yq"]["first_exceedance"] == {"car": 1, "wheelset": 2, "wheel": None, "time_s": 0.01, "x_m": 0.0}
     assert not report["wheel_yq"]["applicable"]                         # RunInfo speed 0: a resting train
     assert [m.criteria_exceeded_so_far[0] for m in safety_box] == [False, False, True, True, True]
 
@@ -442,7 +446,7 @@ def test_monitor_criteria_from_run_info_limits(harness):
     batch.update_batch(np.arange(5) * 0.005, V, H, x)
     assert M.criteria_report_from_msg(statuses[-1]) == batch.report()
     assert M.criteria_report_from_msg(statuses[-1])["unloading"]["first_exceedance"] == {
-        "car": 0, "wheelset": 1, "wheel": "left", "time_s": 0.01, "x_m": 0.1 - 2.5}
+        "car": 1, "wheelset": 2, "wheel": "left", "time_s": 0.01, "x_m": 0.1 - 2.5}        # index [0, 1, 0]
     signals = CriteriaTracker(limits, dt=0.005, speed=10.0, Q0=V[0], shape=(1, 4, 2)).signals(V, H)
     for k, m in enumerate(safety_box):
         got = M.wheelset_safety_criteria_from_msg(m)

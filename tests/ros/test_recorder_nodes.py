@@ -271,7 +271,10 @@ def test_rerun_logger_writes_the_views(graph_run):
             yq_rows[chunk.entity_path] = yq_rows.get(chunk.entity_path, 0) + chunk.num_rows
     n_ws = S.CARS * S.WHEELSETS
     assert len(yq_rows) == n_ws and set(yq_rows.values()) == {STEPS}
-    assert {f"/train/car_{c:02d}" for c in range(S.CARS)} <= entities
+    # numbered from 1, as every output: car_01 .. car_CARS, wheelset_1 .. wheelset_4
+    assert set(yq_rows) == {f"/yq/car_{c:02d}/wheelset_{w}" for c in range(1, S.CARS + 1)
+                            for w in range(1, S.WHEELSETS + 1)}
+    assert {f"/train/car_{c:02d}" for c in range(1, S.CARS + 1)} <= entities
     assert {"/bridge/deck", "/run/info", "/run/status", "/ground/acceleration"} <= entities
 
 

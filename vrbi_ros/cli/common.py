@@ -314,7 +314,7 @@ def criteria_lines(report: dict, tripped_first: dict | None) -> list[str]:
 
 def _place(at: dict) -> str:
     wheel = f" {at['wheel']}" if at.get("wheel") else ""
-    return f"car {at['car'] + 1}, wheelset {at['wheelset'] + 1}{wheel}, t = {at['time_s']:.3f} s"
+    return f"car {at['car']}, wheelset {at['wheelset']}{wheel}, t = {at['time_s']:.3f} s"
 
 
 def add_record_options(parser: argparse.ArgumentParser, *, required: bool = True) -> None:

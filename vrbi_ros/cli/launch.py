@@ -983,7 +983,8 @@ def _sink_summary(plan: Plan, observer) -> dict:
 def _summary(plan: Plan, observer, outcome: Outcome, wall: float) -> dict:
     from vrbi_ros.engine.safety import level_name
 
-    from vrbi_ros.io.messages import criteria_report_from_msg, run_info_excitation, tripped_first_from_msg
+    from vrbi_ros.io.messages import (criteria_report_from_msg, derailment_status_worst, run_info_excitation,
+                                      tripped_first_from_msg)
 
     sc = plan.scenario
     complete = outcome.status == "completed" and outcome.exit_code == 0
@@ -1014,8 +1015,7 @@ def _summary(plan: Plan, observer, outcome: Outcome, wall: float) -> dict:
         # the safety verdict: only from a completed run (null otherwise)
         "max_yq": float(s.max_yq) if s is not None else None,
         "level": level_name(s.level) if s is not None else None,
-        "worst": ({"car": int(s.car), "wheelset": int(s.wheelset), "time_s": float(s.time_s)}
-                  if s is not None and s.max_yq > 0 else None),
+        "worst": derailment_status_worst(s) if s is not None and s.max_yq > 0 else None,   # numbers from 1
         "jump": bool(s.jump_detected) if s is not None else None,
         # the running-safety criteria, from the monitor's last DerailmentStatus (as `vrbi simulate --json`)
         "vehicle": (info.vehicle or None) if info is not None else None,
@@ -1073,7 +1073,7 @@ def _print_summary(s: dict) -> None:
           f"{s['wall_time_s']:.1f} s wall{stream}")
     if s["max_yq"] is not None:
         w = s["worst"]
-        where = f" at car {w['car'] + 1}, wheelset {w['wheelset'] + 1}, t = {w['time_s']:.3f} s" if w else ""
+        where = f" at car {w['car']}, wheelset {w['wheelset']}, t = {w['time_s']:.3f} s" if w else ""
         jump = ", wheel lift detected" if s["jump"] else ""
         print(f"  max YQ {s['max_yq']:.4f} ({s['level']}){where}{jump}")
     if s["criteria"]:

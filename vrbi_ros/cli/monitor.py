@@ -10,7 +10,8 @@ criteria trip.  At the end it prints every criterion with its limit, its peak (w
 its first exceedance and the criterion that tripped first.
 
 ``--json-lines`` prints one JSON object per status change instead (keys ``time_s``,
-``level``, ``max_yq``, ``car``, ``wheelset``, ``current_time_s``, ``jump``, ``seq``,
+``level``, ``max_yq``, ``car``, ``wheelset`` (where max_yq occurred, numbered from 1 as on the
+dashboard; null while there is none), ``current_time_s``, ``jump``, ``seq``,
 ``run_id``, ``criteria``: every criterion's ``limit``, ``unit``, ``standard``, ``peak``,
 ``peak_at`` {car, wheelset, wheel, time_s, x_m}, ``exceeded``, ``first_exceedance``, as in
 ``vrbi simulate --json``; ``tripped_first``: {criterion, time_s} or null; ``excitation``:
@@ -38,6 +39,8 @@ import json
 import os
 import sys
 import time
+
+from vrbi_ros.engine.numbering import number
 
 from .common import criteria_lines
 from .network import add_network_options, apply_network_options
@@ -183,11 +186,12 @@ class Watch:
         self.last_message = time.monotonic()
         if msg.seq in self.status_seq:
             return None
-        from vrbi_ros.io.messages import criteria_report_from_msg, tripped_first_from_msg
+        from vrbi_ros.io.messages import criteria_report_from_msg, derailment_status_worst, tripped_first_from_msg
 
         self.status_seq.add(msg.seq)
+        worst = derailment_status_worst(msg) or {"car": None, "wheelset": None}    # numbers from 1
         rec = {"time_s": float(msg.time_s), "level": LEVELS[min(int(msg.level), 2)], "max_yq": float(msg.max_yq),
-               "car": int(msg.car), "wheelset": int(msg.wheelset), "current_time_s": float(msg.current_time_s),
+               "car": worst["car"], "wheelset": worst["wheelset"], "current_time_s": float(msg.current_time_s),
                "jump": bool(msg.jump_detected), "seq": int(msg.seq), "run_id": msg.run_id,
                "criteria": criteria_report_from_msg(msg), "tripped_first": tripped_first_from_msg(msg)}
         before = {c for c, e in self.criteria.items() if e["exceeded"]}
@@ -250,7 +254,7 @@ class Watch:
             else:
                 state = "[green]within[/]"
             t.add_row(name, f"{e['limit']:g}{unit}", "—" if peak is None else f"{peak:.4g}{unit}", state,
-                      f"t = {first['time_s']:.3f} s, car {first['car'] + 1}, ws {first['wheelset'] + 1}" if first else "")
+                      f"t = {first['time_s']:.3f} s, car {first['car']}, ws {first['wheelset']}" if first else "")
         return t
 
     def view(self):
@@ -270,17 +274,22 @@ class Watch:
         for c in range(self.cars):
             w = int(self.yq_now[c].argmax())
             lvl = int(self.level_now[c].max())
-            t.add_row(str(c + 1), str(w + 1), f"{self.yq_now[c, w]:.4f}",
+            t.add_row(str(number(c)), str(number(w)), f"{self.yq_now[c, w]:.4f}",
                       f"[{colours[lvl]}]{LEVELS[lvl]}[/]", f"{self.car_max[c]:.4f}")
         for a in self.alerts[-5:]:
             t.caption = (t.caption or "") + (f"\n{a['current_time_s']:.3f} s: {a['level']} — max YQ {a['max_yq']:.4f}"
-                                             f" at car {a['car'] + 1}, wheelset {a['wheelset'] + 1}")
+                                             + _at(a))
         if self.run_id or self.run_name:
             t.caption = (t.caption or "") + f"\nrun {self.run_name or '?'} ({self.run_id or '?'})"
         for o in self.other_runs:
             t.caption = (t.caption or "") + (f"\nanother run on this domain, not shown: {o['run_id']} "
                                              f"{o['run_name']} (--run {o['run_id'][:8] or o['run_id']})")
         return t
+
+
+def _at(rec: dict) -> str:
+    """The place of a status record, " at car K, wheelset W" (numbers from 1), or "" while it has none."""
+    return f" at car {rec['car']}, wheelset {rec['wheelset']}" if rec["car"] is not None else ""
 
 
 def run(args: argparse.Namespace) -> int:
@@ -312,16 +321,15 @@ def run(args: argparse.Namespace) -> int:
             if args.json_lines:
                 print(json.dumps(rec), flush=True)
             elif live is None:
-                print(f"{rec['current_time_s']:.3f} s: {rec['level']} — max YQ {rec['max_yq']:.4f} at car "
-                      f"{rec['car'] + 1}, wheelset {rec['wheelset'] + 1} (t = {rec['time_s']:.3f} s; "
-                      f"{rec['excitation'] or 'excitation ?'})", flush=True)
+                print(f"{rec['current_time_s']:.3f} s: {rec['level']} — max YQ {rec['max_yq']:.4f}{_at(rec)} "
+                      f"(t = {rec['time_s']:.3f} s; {rec['excitation'] or 'excitation ?'})", flush=True)
                 for c in newly:
                     e = rec["criteria"][c]
                     first = e["first_exceedance"]
                     wheel = f" {first['wheel']}" if first["wheel"] else ""
                     unit = "" if e["unit"] == "-" else f" {e['unit']}"
                     print(f"  criterion {c} exceeded at t = {first['time_s']:.3f} s (limit {e['limit']:g}{unit}) "
-                          f"at car {first['car'] + 1}, wheelset {first['wheelset'] + 1}{wheel}", flush=True)
+                          f"at car {first['car']}, wheelset {first['wheelset']}{wheel}", flush=True)
 
 
     rclpy.init(args=None)

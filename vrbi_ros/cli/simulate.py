@@ -113,7 +113,7 @@ def _print_summary(s: dict) -> None:
     print(f"  {s['steps']} steps of {s['dt_s']} s ({s['simulated_time_s']:.2f} s simulated) "
           f"in {s['wall_time_s']:.1f} s")
     w = s["worst"]
-    where = f"car {w['car'] + 1}, wheelset {w['wheelset'] + 1}, t = {w['time_s']:.3f} s" if w["car"] is not None else "-"
+    where = f"car {w['car']}, wheelset {w['wheelset']}, t = {w['time_s']:.3f} s" if w["car"] is not None else "-"
     print(f"  max YQ {s['max_yq']:.4f} ({s['level']}) at {where}")
     print(f"  vertical contact force: static {s['static_wheel_load_n'] / 1e3:.2f} kN, "
           f"min {s['min_vertical_contact_force_n'] / 1e3:.2f} kN, max {s['max_vertical_contact_force_n'] / 1e3:.2f} kN")
@@ -125,7 +125,7 @@ def _print_summary(s: dict) -> None:
                 print(f"    {name:<12} not applicable ({c.get('note', '')})")
                 continue
             at = c.get("peak_at")
-            where = (f" at car {at['car'] + 1}, wheelset {at['wheelset'] + 1}"
+            where = (f" at car {at['car']}, wheelset {at['wheelset']}"
                      + (f" {at['wheel']}" if at.get("wheel") else "") + f", t = {at['time_s']:.3f} s") if at else ""
             state = "EXCEEDED" if c["exceeded"] else "within"
             unit = f" {c['unit']}" if c["unit"] != "-" else ""

@@ -46,6 +46,7 @@ import math
 
 import numpy as np
 
+from . import numbering
 from .config import param
 from .safety import YQ_DERAILMENT_LIMIT, YQ_SAFE_LIMIT, wheelset_yq
 
@@ -221,14 +222,18 @@ class CriteriaTracker:
         return x[step, idx // 2 if _PER_WHEEL[c] else idx]
 
     def _where(self, c, idx) -> dict:
+        """The place of flat signal index ``idx``: car and wheelset numbers (from 1), the wheel."""
         if _PER_WHEEL[c]:
             car, ws, side = np.unravel_index(idx, self.shape)
-            return {"car": int(car), "wheelset": int(ws), "wheel": ("left", "right")[int(side)]}
+            return {**numbering.place(car, ws), "wheel": ("left", "right")[int(side)]}
         car, ws = np.unravel_index(idx, self.shape[:-1])
-        return {"car": int(car), "wheelset": int(ws), "wheel": None}
+        return {**numbering.place(car, ws), "wheel": None}
 
     def report(self) -> dict:
-        """Every criterion: its limit, standard, peak (where and when) and first exceedance."""
+        """Every criterion: its limit, standard, peak (where and when) and first exceedance.
+
+        A place (``peak_at``, ``first_exceedance``) names its car and wheelset by number, from 1
+        (:mod:`~vrbi_ros.engine.numbering`), its wheel ``left`` / ``right`` (None: the wheelset)."""
         out = {}
         for c in CRITERIA:
             value, idx, t = self._peak[c]

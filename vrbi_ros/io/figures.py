@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vrbi_ros.engine.numbering import flat_place
 from vrbi_ros.engine.paths import atomic_path
 
 YQ_LINES = ((1.5, "possible derailment (1.5)", "orange"), (2.0, "derailment (2.0)", "red"))
@@ -300,15 +301,15 @@ def yq_histories_figure(result, title: str, timing: RunTiming | None = None):
     """YQ of every wheelset against time (the worst one highlighted) with the 1.5 and 2.0 levels."""
     fig = new_figure(figsize=(10, 5.5))
     ax = fig.subplots()
-    n, cars = result.yq.shape[:2]
+    n, cars, per_car = result.yq.shape[:3]
     flat = result.yq.reshape(n, -1)
     worst = int(np.argmax(flat.max(axis=0)))
     others = [j for j in range(flat.shape[1]) if j != worst]
     for j in others:
-        label = f"the other {len(others)} wheelsets" if cars > 1 else f"wheelset {j + 1}"
+        label = f"the other {len(others)} wheelsets" if cars > 1 else f"wheelset {flat_place(j, per_car)[1]}"
         ax.plot(result.time, flat[:, j], lw=0.5, color="0.6" if cars > 1 else None, label=label)
-    ax.plot(result.time, flat[:, worst], lw=1.0, color="C0",
-            label=f"worst: car {worst // 4 + 1}, wheelset {worst % 4 + 1}")
+    car, wheelset = flat_place(worst, per_car)
+    ax.plot(result.time, flat[:, worst], lw=1.0, color="C0", label=f"worst: car {car}, wheelset {wheelset}")
     _yq_axis(ax, flat.max())
     ax.set_ylabel("YQ [-]")
     _time_axes((ax,), timing)

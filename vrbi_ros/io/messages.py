@@ -6,9 +6,16 @@ y left, z up) here, and only through :func:`vrbi_ros.engine.frames.engine_to_rep
 round trip engine -> message -> engine is exact (bit for bit) for finite values.
 
 Per-wheel arrays: engine ``(cars, wheelsets, 2)`` with the last axis (left, right) flattens in
-C order to the message index ``((car * wheelsets + wheelset) * 2 + side)``, side 0 left, 1 right
-(msg_defs/msg/ContactForces.msg).  Vertical forces keep their sign (compression > 0 in both);
-lateral forces change sign: the engine's H is along +z (right), the message's along +y (left).
+C order to the message index ``((car * wheelsets + wheelset) * 2 + side)`` of the 0-based car and
+wheelset indices, side 0 left, 1 right (msg_defs/msg/ContactForces.msg).  Vertical forces keep
+their sign (compression > 0 in both); lateral forces change sign: the engine's H is along +z
+(right), the message's along +y (left).
+
+Cars and wheelsets: an array index is 0-based, as in the engine; a field that names a car or a
+wheelset (DerailmentStatus.car / wheelset, CriterionStatus.peak_car, first_wheelset, ...) holds
+its number from 1, as every output does (:mod:`vrbi_ros.engine.numbering`; 0 = no place yet).
+The criteria report already names its places by number; a
+:class:`~vrbi_ros.engine.safety.SafetySummary`'s 0-based indices are numbered here.
 
 Running-safety criteria (:mod:`vrbi_ros.engine.criteria`): the report of a
 :class:`~vrbi_ros.engine.criteria.CriteriaTracker` travels as ``DerailmentStatus.criteria``
@@ -48,6 +55,7 @@ from geometry_msgs.msg import Vector3
 from vrbi_msgs.msg import (BridgeState, ContactForces, CriterionStatus, DerailmentStatus, EndOfStream, GroundMotion,
                            RunEnd, RunInfo, SinkReport, WheelsetSafety)
 
+from vrbi_ros.engine import numbering
 from vrbi_ros.engine.criteria import CRITERIA, CriteriaConfig, first_tripped
 from vrbi_ros.engine.excitation import ZONES
 from vrbi_ros.engine.frames import engine_to_rep103, rep103_to_engine
@@ -61,7 +69,7 @@ __all__ = [
     "bridge_state_to_msg", "bridge_state_from_msg",
     "wheelset_safety_to_msg", "wheelset_safety_from_msg", "wheelset_safety_criteria_from_msg",
     "criteria_to_msgs", "criteria_report_from_msg", "tripped_first_from_msg",
-    "derailment_status_to_msg", "end_of_stream_msg", "run_info_msg", "run_info_excitation", "run_info_criteria",
+    "derailment_status_to_msg", "derailment_status_worst", "end_of_stream_msg", "run_info_msg", "run_info_excitation", "run_info_criteria",
     "make_run_id", "new_run_id", "cdr_run_id", "sink_report_msg", "sink_report_from_msg", "run_end_msg",
     "diagnostic_status", "SequenceError", "SequenceChecker", "SequenceTally",
 ]
@@ -319,7 +327,8 @@ _SIDE_NAME = {v: k for k, v in _SIDE.items()}
 def criteria_to_msgs(report: dict) -> list[CriterionStatus]:
     """A criteria report (:meth:`CriteriaTracker.report
     <vrbi_ros.engine.criteria.CriteriaTracker.report>`, ``summary["criteria"]``) -> one
-    CriterionStatus per criterion, in the report's order."""
+    CriterionStatus per criterion, in the report's order.  Places keep the report's car and
+    wheelset numbers (from 1); a place that is absent leaves them 0."""
     out = []
     for name, e in report.items():
         params = [(k, v) for k, v in e.items() if k not in _ENTRY_FIELDS]
@@ -386,11 +395,18 @@ def _place(m, prefix: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- latched messages
+def _field_number(i: int | None) -> int:
+    """A message field naming a car or wheelset: the number of 0-based index ``i``, NO_PLACE for None."""
+    return numbering.NO_PLACE if i is None else numbering.number(i)
+
+
 def derailment_status_to_msg(summary, seq: int, current_time_s: float, run_id: str,
                              criteria: dict | None = None) -> DerailmentStatus:
     """A :class:`vrbi_ros.engine.safety.SafetySummary` (and a criteria report) -> latched status message.
 
-    Before any step (no maximum yet: ``summary.car is None``) the time, car and wheelset are 0.
+    ``car`` and ``wheelset`` are the numbers (from 1) of the summary's 0-based indices; before
+    any step (no maximum yet: ``summary.car is None``) the time is 0 and car and wheelset are
+    :data:`~vrbi_ros.engine.numbering.NO_PLACE` (0).
     ``criteria``: the report of a :class:`~vrbi_ros.engine.criteria.CriteriaTracker`; the
     criterion exceeded first (:func:`~vrbi_ros.engine.criteria.first_tripped`) goes in
     ``tripped_first``.  Without it the criteria list is empty.
@@ -398,8 +414,7 @@ def derailment_status_to_msg(summary, seq: int, current_time_s: float, run_id: s
     t = float(summary.time) if summary.time is not None else 0.0
     msg = DerailmentStatus(stamp=time_to_stamp(t), time_s=t, level=int(summary.level),
                            max_yq=float(summary.max_yq),
-                           car=int(summary.car) if summary.car is not None else 0,
-                           wheelset=int(summary.wheelset) if summary.wheelset is not None else 0,
+                           car=_field_number(summary.car), wheelset=_field_number(summary.wheelset),
                            current_time_s=float(current_time_s), jump_detected=bool(summary.jump),
                            seq=int(seq), run_id=str(run_id), tripped_first_time_s=math.nan)
     if criteria is not None:
@@ -408,6 +423,15 @@ def derailment_status_to_msg(summary, seq: int, current_time_s: float, run_id: s
         if first is not None:
             msg.tripped_first, msg.tripped_first_time_s = str(first["criterion"]), float(first["time_s"])
     return msg
+
+
+def derailment_status_worst(msg) -> dict | None:
+    """Where a DerailmentStatus (rclpy, decoded or dict) puts its max_yq: {"car", "wheelset"
+    (numbers from 1, as the message holds them), "time_s"}; None while it names no place (0)."""
+    car, wheelset = int(_get(msg, "car")), int(_get(msg, "wheelset"))
+    if numbering.NO_PLACE in (car, wheelset):
+        return None
+    return {"car": car, "wheelset": wheelset, "time_s": float(_get(msg, "time_s"))}
 
 
 def end_of_stream_msg(topic: str, last_seq: int, total_count: int, time_s: float, reason: str, *,

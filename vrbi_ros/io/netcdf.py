@@ -2,8 +2,13 @@
 
 Self-describing: named dimensions (time, car, wheelset, side, axis), a ``units`` and a
 ``long_name`` attribute on every variable, run metadata and the JSON summary as global
-attributes.  xarray opens it directly (``xarray.open_dataset(path)``, scipy engine);
-the file is written to a temporary name and renamed, so no half-written file remains.
+attributes.  xarray opens it directly (``xarray.open_dataset(path)``, scipy engine); the file is
+written to a temporary name and renamed, so no half-written file remains.
+
+The coordinates ``car`` and ``wheelset`` hold the numbers every output names them by, from 1
+(car 1 leads, wheelsets 1-4 front to rear; :mod:`vrbi_ros.engine.numbering`):
+``ds.yq.sel(car=3, wheelset=2)`` is what the summary calls car 3, wheelset 2.  A position along
+a dimension (``isel``, ``data[:, 2, 1]``) is the 0-based array index.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import numpy as np
 from scipy.io import netcdf_file
 
 from vrbi_ros import __version__
+from vrbi_ros.engine.numbering import number
 from vrbi_ros.engine.paths import atomic_path
 
 #: name -> (dimensions, units, long name, attribute of RunResult, transform)
@@ -51,11 +57,17 @@ def write_run(path: str | Path, result, attributes: dict) -> Path:
             f.title = "vrbi_ros run: train on a bridge shaken by an earthquake"
             f.software = f"vrbi_ros {__version__}"
             f.frame = "engine frame: x along the track (direction of travel), y up, z lateral (right)"
-            f.index_order = "car from 0 at the head, wheelset 0..3 front to rear, side 0 left / 1 right"
+            f.index_order = ("car and wheelset coordinates: numbers from 1 (car 1 at the head, wheelsets 1..4 "
+                             "front to rear); side 0 left / 1 right")
             for key, value in attributes.items():
                 setattr(f, key, json.dumps(value) if isinstance(value, (dict, list)) else value)
             for dim, size in (("time", n), ("car", cars), ("wheelset", 4), ("side", 2), ("dof", 4), ("axis", 3)):
                 f.createDimension(dim, size)
+            for dim, size, long_name in (("car", cars, "car number, 1 at the head of the train"),
+                                         ("wheelset", 4, "wheelset number within its car, 1 at the front")):
+                coord = f.createVariable(dim, "i", (dim,))
+                coord[:] = np.array([number(i) for i in range(size)], dtype=np.int32)
+                coord.units, coord.long_name = "1", long_name
             from vrbi_ros.engine.criteria import STANDARDS, UNITS
             for name, sig in (getattr(result, "criteria_signals", None) or {}).items():
                 if sig is None:

@@ -20,6 +20,10 @@ messages or plain dicts with the same field names -- and logs them on a single t
 ``criteria/<name>``                each running-safety criterion (yq, wheel_yq, yq_duration,
                                    unloading, lift_off): its peak so far and its limit (RunInfo's)
 
+CC and W are the car and wheelset numbers from 1, as every output has them: ``car_01`` is the
+leading car, ``wheelset_1`` .. ``wheelset_4`` its wheelsets front to rear (``yq/car_03/wheelset_2``
+is what the summary calls car 3, wheelset 2); the status log and the 3-D labels name them alike.
+
 3-D view.  Rerun's 3-D space is REP 103 itself (x along the track in the direction of travel,
 y left, z up: ``ViewCoordinates.FLU``, right-handed, z up), so no axis is converted; the rail
 level of the deck is z = 0 and x = 0 is the entry bearing of the span.  The messages carry
@@ -54,6 +58,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from vrbi_ros.engine.criteria import CRITERIA
+from vrbi_ros.engine.numbering import NO_PLACE, flat_place, number
 from vrbi_ros.engine.safety import BALLAST_DISPLACEMENT_LIMIT, YQ_DERAILMENT_LIMIT, YQ_SAFE_LIMIT
 
 __all__ = [
@@ -359,9 +364,11 @@ class RerunViews:
     def log_derailment_status(self, msg: Any) -> None:
         level = int(_get(msg, "level"))
         t_now = float(_get(msg, "current_time_s", _get(msg, "time_s")))
+        car, wheelset = int(_get(msg, "car")), int(_get(msg, "wheelset"))     # numbers from 1 (0: none yet)
+        where = f", car {car} wheelset {wheelset}" if NO_PLACE not in (car, wheelset) else ""
         text = (f"{LEVEL_NAMES.get(level, level)}: max YQ {float(_get(msg, 'max_yq')):.3f} at "
-                f"t = {float(_get(msg, 'time_s')):.3f} s, car {int(_get(msg, 'car'))} wheelset "
-                f"{int(_get(msg, 'wheelset'))}" + ("; wheel lift (V <= 0) seen" if _get(msg, "jump_detected", False) else ""))
+                f"t = {float(_get(msg, 'time_s')):.3f} s{where}"
+                + ("; wheel lift (V <= 0) seen" if _get(msg, "jump_detected", False) else ""))
         tripped = _get(msg, "tripped_first", "") or ""
         if tripped:
             text += f"; {tripped} tripped first, at t = {float(_get(msg, 'tripped_first_time_s')):.3f} s"
@@ -503,23 +510,24 @@ class RerunViews:
         per_car = self._per_car
         positions = self._positions.reshape(self._cars, per_car)
         levels = self._levels.reshape(self._cars, per_car)
-        for car in range(self._cars):
+        for car in range(self._cars):                 # the 0-based index; paths and labels show numbers
+            name = number(car)
             xs = positions[car]
             head = float(np.max(xs)) + g.car_front_overhang_m
             x_c = head - g.car_length_m / 2
             dy, dz, roll = (float(v) for v in self._deck_offsets(x_c))
             worst = int(np.max(levels[car]))
-            self.rec.log(f"train/car_{car:02d}", rr.Boxes3D(
+            self.rec.log(f"train/{_car_path(name)}", rr.Boxes3D(
                 centers=[(x_c, g.track_offset_m + dy, dz + g.car_floor_m + g.car_height_m / 2)],
                 half_sizes=[(g.car_length_m / 2, g.car_width_m / 2, g.car_height_m / 2)],
                 rotation_axis_angles=[rr.RotationAxisAngle(axis=(1.0, 0.0, 0.0), radians=roll)],
                 colors=[LEVEL_COLORS.get(worst, LEVEL_COLORS[2])], fill_mode=rr.components.FillMode.Solid,
-                labels=[f"car {car}"], show_labels=False))
+                labels=[f"car {name}"], show_labels=False))
             wy, wz, _ = self._deck_offsets(xs)
-            self.rec.log(f"train/car_{car:02d}/wheelsets", rr.Points3D(
+            self.rec.log(f"train/{_car_path(name)}/wheelsets", rr.Points3D(
                 np.column_stack([xs, g.track_offset_m + wy, wz + 0.45]),
                 colors=[LEVEL_COLORS.get(int(lv), LEVEL_COLORS[2]) for lv in levels[car]],
-                radii=[0.45] * per_car, labels=[f"car {car} wheelset {w}" for w in range(per_car)],
+                radii=[0.45] * per_car, labels=[f"car {name} wheelset {number(w)}" for w in range(per_car)],
                 show_labels=False))
 
 
@@ -603,9 +611,16 @@ def _vec(value: Any) -> np.ndarray:
     return np.asarray(value, dtype=float).reshape(3)
 
 
+def _car_path(car: int) -> str:
+    """``car_CC`` of car number ``car`` (from 1: car_01 leads)."""
+    return f"car_{car:02d}"
+
+
 def _wheelset_path(index: int, per_car: int) -> str:
-    car, wheelset = divmod(index, per_car)
-    return f"car_{car:02d}/wheelset_{wheelset}"
+    """``car_CC/wheelset_W`` of position ``index`` of a per-wheelset array (0-based, car-major):
+    the car and wheelset numbers from 1 (car_01/wheelset_1 is the leading wheelset)."""
+    car, wheelset = flat_place(index, per_car)
+    return f"{_car_path(car)}/wheelset_{wheelset}"
 
 
 def _loopback(bind: str) -> str:

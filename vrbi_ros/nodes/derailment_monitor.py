@@ -48,6 +48,7 @@ from vrbi_msgs.msg import ContactForces, DerailmentStatus, EndOfStream, RunInfo,
 
 from vrbi_ros.engine import safety
 from vrbi_ros.engine.criteria import CRITERIA, CriteriaConfig, CriteriaTracker, first_tripped
+from vrbi_ros.engine.numbering import number
 from vrbi_ros.io.messages import (SequenceChecker, contact_forces_from_msg, derailment_status_to_msg,
                                   diagnostic_status, end_of_stream_msg, run_info_criteria, time_to_stamp,
                                   wheelset_safety_to_msg)
@@ -195,7 +196,7 @@ class DerailmentMonitor(Node):
             e = report[c]["first_exceedance"]
             unit = "" if report[c]["unit"] == "-" else f" {report[c]['unit']}"
             self.get_logger().warning(f"criterion {c} exceeded at t = {e['time_s']:.3f} s (limit {report[c]['limit']:g}"
-                                      f"{unit}; car {e['car'] + 1}, wheelset {e['wheelset'] + 1}"
+                                      f"{unit}; car {e['car']}, wheelset {e['wheelset']}"
                                       + (f", {e['wheel']} wheel)" if e["wheel"] else ")"))
         self._exceeded = exceeded
         if s.level != self._status_level or new:
@@ -224,15 +225,15 @@ class DerailmentMonitor(Node):
 
     def _publish_diagnostics(self) -> None:
         s = self._summary()
-        where = (f" at car {s.car + 1}, wheelset {s.wheelset + 1}, t = {s.time:.3f} s"
-                 if s.car is not None else "")
+        car, wheelset = number(s.car), number(s.wheelset)          # SafetySummary's indices, as numbers from 1
+        where = f" at car {car}, wheelset {wheelset}, t = {s.time:.3f} s" if car is not None else ""
         if self.done and self.reason != "completed":
             level, message = DiagnosticStatus.ERROR, f"{self.reason}; max YQ {s.max_yq:.4f}{where}"
         else:
             level, message = _DIAGNOSTIC_LEVEL[s.level], f"{s.level_name}: max YQ {s.max_yq:.4f}{where}"
         status = diagnostic_status(f"vrbi: {self.NODE_NAME}", level, message, self.run_id, {
-            "max_yq": s.max_yq, "level": s.level_name, "car": "" if s.car is None else s.car,
-            "wheelset": "" if s.wheelset is None else s.wheelset, "time_s": "" if s.time is None else s.time,
+            "max_yq": s.max_yq, "level": s.level_name, "car": "" if car is None else car,
+            "wheelset": "" if wheelset is None else wheelset, "time_s": "" if s.time is None else s.time,
             "jump": s.jump, "samples": self.checker.count, "simulated_time_s": self._last_time,
             "run_ended": self.done, "excitation": self.excitation, "vehicle": self.vehicle,
             "foreign_messages": self.runs.ignored,

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import criteria, safety
+from .. import criteria, numbering, safety
 from ..config import ConfigError, load
 from ..coupling import CoupledStepper, TrackLine, VehicleModel
 from ..excitation import ZONES, start_from_rest, support_motion
@@ -525,14 +525,17 @@ class Simulation:
         out["g"][i] = np.stack(self.ground_sample(i))
 
     def summary(self, r: RunResult) -> dict:
-        """The JSON summary of a run (SI; keys as documented for ``vrbi simulate --json``)."""
+        """The JSON summary of a run (SI; keys as documented for ``vrbi simulate --json``).
+
+        Cars and wheelsets are named by number, from 1 (``worst``, the criteria's places;
+        :mod:`~vrbi_ros.engine.numbering`); ``max_yq_per_wheelset`` is an array, car-major."""
         sc = self.scenario
         tracker = safety.SafetyTracker(sc.cars)
         tracker.update_batch(r.time, r.filtered_vertical_force, r.filtered_lateral_force)
         s = tracker.summary()
         V1 = r.vertical_force[:, 0, 0, :]
         ballast_max, valid = safety.linear_validity(r.ballast_lateral)
-        worst = {"car": s.car, "wheelset": s.wheelset, "time_s": s.time, "x_m": None}
+        worst = {**numbering.place(s.car, s.wheelset), "time_s": s.time, "x_m": None}
         if s.time is not None and s.car is not None:
             i = int(round(s.time / self.dt))
             worst["x_m"] = float(r.wheelset_x[i, s.car, s.wheelset])
