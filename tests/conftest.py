@@ -15,6 +15,9 @@ make test``.  Fast DDS' ports of domains 102..214 fall into Linux' ephemeral por
 (32768..60999), where another program may hold one; 1..101 and 215..232 are clear of it.
 VRBI_TEST_ROS_DOMAIN_ID forces the session's domain (it must lie in the range).
 
+Set-up cache: the session exports VRBI_CACHE_DIR, a temporary directory of its own (removed at
+the end), so that no test reads or writes the user's ~/.cache/vrbi_ros.
+
 Ctrl-C: tests stop commands with SIGINT and expect status 130.  A shell that starts pytest in
 the background (``nohup``, ``&`` without job control) leaves SIGINT ignored, and an ignored
 signal stays ignored in every child; the default handler is put back here so that the
@@ -43,6 +46,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 _lock_file = None                     # held open for the whole session: our claim on the domain
 _log_dir: str | None = None
+_cache_dir: str | None = None
 
 
 def _bound_udp_ports() -> set[int]:
@@ -143,7 +147,11 @@ def other_ros_domain_id():
 
 
 def pytest_configure(config):
-    global _log_dir
+    global _log_dir, _cache_dir
+    # the set-up disk cache (vrbi_ros.engine.studies.setup_cache): this session's own directory,
+    # never the user's, shared by the session's tests and the commands and nodes they start
+    _cache_dir = tempfile.mkdtemp(prefix="vrbi_ros_test_cache_")
+    os.environ["VRBI_CACHE_DIR"] = _cache_dir
     domain = pick_ros_domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -162,6 +170,8 @@ def pytest_unconfigure(config):
         _lock_file = None
     if _log_dir is not None:
         shutil.rmtree(_log_dir, ignore_errors=True)
+    if _cache_dir is not None:
+        shutil.rmtree(_cache_dir, ignore_errors=True)
 
 
 def pytest_report_header(config):

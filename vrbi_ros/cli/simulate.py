@@ -9,6 +9,7 @@ superposition run per record (gravity, lateral and vertical columns).
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,10 @@ def add_parser(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="write time histories (NetCDF) and figures here")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-cache", action="store_true",
+                   help="compute the structural set-up (system, factorisations, inverse blocks) without the disk "
+                        "cache (default: read it from, or write it to, $VRBI_CACHE_DIR or ~/.cache/vrbi_ros; "
+                        "VRBI_NO_CACHE=1 does the same as this option)")
     p.add_argument("--energy", action="store_true",
                    help="energy balance of the coupled system per step (summary key 'energy'; histories in the "
                         "NetCDF with --out): kinetic, strain, dissipated, work of the ground and of the contact")
@@ -65,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         return _sweep(args, sc)
     if args.energy and args.pga_sweep:
         raise ValueError("--energy follows one run; it cannot be combined with --pga-sweep")
-    sim = Simulation(sc, energy=args.energy)
+    sim = Simulation(sc, energy=args.energy, disk_cache=_disk_cache(args))
     progress = Progress(sim.n_steps, f"{sc.name} ({sc.record})", args.quiet)
     try:
         result = sim.run(progress=progress)
@@ -73,12 +78,19 @@ def run(args: argparse.Namespace) -> int:
         progress.close()
     summary = result.summary
     if args.out:
+        t0 = time.perf_counter()
         summary["outputs"] = _write_outputs(Path(args.out), sim, result)
+        summary["outputs_s"] = time.perf_counter() - t0
     if args.json:
         print_json(summary)
     else:
         _print_summary(summary)
     return 0
+
+
+def _disk_cache(args) -> bool | None:
+    """``Simulation(disk_cache=...)``: False with --no-cache, else as the environment says."""
+    return False if getattr(args, "no_cache", False) else None
 
 
 def _title(s: dict) -> str:
@@ -111,7 +123,8 @@ def _write_outputs(out: Path, sim, result) -> list[str]:
 def _print_summary(s: dict) -> None:
     print(f"{s['scenario']}: {_title(s)}")
     print(f"  {s['steps']} steps of {s['dt_s']} s ({s['simulated_time_s']:.2f} s simulated) "
-          f"in {s['wall_time_s']:.1f} s")
+          f"in {s['wall_time_s']:.2f} s: set-up {s['setup_s']:.2f} s (cache {s['cache']}), "
+          f"stepping {s['stepping_s']:.2f} s, summary {s['post_s']:.2f} s")
     w = s["worst"]
     where = f"car {w['car'] + 1}, wheelset {w['wheelset'] + 1}, t = {w['time_s']:.3f} s" if w["car"] is not None else "-"
     print(f"  max YQ {s['max_yq']:.4f} ({s['level']}) at {where}")
@@ -163,7 +176,9 @@ def _sweep(args, sc) -> int:
     pgas = parse_range(args.pga_sweep, "--pga-sweep")
     records = [r.strip() for r in (args.record or sc.record).split(",") if r.strip()]
     bidir = sc.direction == "bidirectional"
-    sims = {r: Simulation(sc.with_overrides(record=r), columns="superposition") for r in records}
+    shared = {}                                   # one system and inverse for every record (same mesh and step)
+    sims = {r: Simulation(sc.with_overrides(record=r), columns="superposition", cache=shared,
+                          disk_cache=_disk_cache(args)) for r in records}
     curves, rows = {}, []
     for r, sim in sims.items():
         progress = Progress(sim.n_steps, f"{r}", args.quiet)

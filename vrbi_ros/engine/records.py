@@ -412,24 +412,40 @@ def _read_at2(path: Path, lines: list[str]):
     for i, ln in enumerate(header):
         if m := _AT2_UNITS.search(ln):
             units = (m[1].lower(), i + 1)
-    values, last = [], line_no
-    for i in range(header_end + 1, len(lines)):
-        tokens = lines[i].split()
-        if not tokens:
-            continue
-        if len(values) + len(tokens) > npts:
-            raise RecordError(f"{path}:{i + 1}: expected {npts} values (NPTS on line {line_no}), "
-                              f"this line brings the count to {len(values) + len(tokens)}")
-        values += [_number(path, i + 1, t, "an acceleration value [g]") for t in tokens]
-        last = i + 1
-    if len(values) < npts:
-        raise RecordError(f"{path}:{last}: expected {npts} values (NPTS on line {line_no}), "
-                          f"the file ends after {len(values)} (truncated?)")
+    values = _at2_values_fast(lines[header_end + 1:], npts)
+    if values is None:                                   # line by line, naming the line that is wrong
+        values, last = [], line_no
+        for i in range(header_end + 1, len(lines)):
+            tokens = lines[i].split()
+            if not tokens:
+                continue
+            if len(values) + len(tokens) > npts:
+                raise RecordError(f"{path}:{i + 1}: expected {npts} values (NPTS on line {line_no}), "
+                                  f"this line brings the count to {len(values) + len(tokens)}")
+            values += [_number(path, i + 1, t, "an acceleration value [g]") for t in tokens]
+            last = i + 1
+        if len(values) < npts:
+            raise RecordError(f"{path}:{last}: expected {npts} values (NPTS on line {line_no}), "
+                              f"the file ends after {len(values)} (truncated?)")
     meta = {"header": "\n".join(ln.strip() for ln in header), "title": header[0].strip()}
     parts = [p.strip() for p in header[1].split(",")] if len(header) > 1 else []
     if header[0].strip().upper().startswith("PEER") and len(parts) >= 3:
         meta.update(event=", ".join(parts[:-2]), station=parts[-2], component=parts[-1])
     return step, np.array(values), units, meta
+
+
+def _at2_values_fast(lines: list[str], npts: int) -> np.ndarray | None:
+    """The ``npts`` values of an AT2 file's data lines in one pass (each token read by
+    ``float``, as the line-by-line reading does), or None if they are not exactly ``npts``
+    plain finite numbers (the line-by-line reading then names what is wrong)."""
+    tokens = " ".join(lines).split()
+    if len(tokens) != npts:
+        return None
+    try:
+        values = np.array(list(map(float, tokens)), dtype=float)
+    except ValueError:
+        return None
+    return values if np.isfinite(values).all() else None
 
 
 def _read_cwb(path: Path, lines: list[str]):
@@ -515,8 +531,33 @@ def _number(path: Path, line_no: int, token: str, expected: str) -> float:
     return value
 
 
+def _table_fast(lines: list[str], start: int, ncols: int):
+    """:func:`_table` for a well-formed table (every row ``ncols`` plain finite numbers), in a
+    few vectorised passes; None if any row is not, and :func:`_table` then reads it line by
+    line (and names the line that is wrong).  The same numbers: the tokens are those of
+    :func:`_split` (whitespace, commas and semicolons; ``str.split`` and the regular
+    expression's ``\\s`` are the same Unicode whitespace) and each is read by ``float``."""
+    index = [i for i in range(start, len(lines)) if (s := lines[i].lstrip()) and not s.startswith("#")]
+    if not index:
+        return None
+    text = "\n".join([lines[i] for i in index]).replace(",", " ").replace(";", " ")
+    counts = [len(ln.split()) for ln in text.split("\n")]
+    if len(counts) != len(index) or min(counts) != ncols or max(counts) != ncols:
+        return None
+    try:
+        values = np.array(list(map(float, text.split())), dtype=float)
+    except ValueError:                                   # e.g. a Fortran exponent 1.0D-03
+        return None
+    if values.size != ncols * len(index) or not np.isfinite(values).all():
+        return None
+    return values.reshape(len(index), ncols), [i + 1 for i in index]
+
+
 def _table(path: Path, lines: list[str], start: int, ncols: int, what: str):
     """Rows of ``ncols`` numbers from line index ``start`` on (blank and '#' lines skipped)."""
+    fast = _table_fast(lines, start, ncols)
+    if fast is not None:
+        return fast
     rows, row_lines = [], []
     for i in range(start, len(lines)):
         stripped = lines[i].strip()

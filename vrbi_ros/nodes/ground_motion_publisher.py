@@ -73,7 +73,7 @@ class GroundMotionPublisher(Node):
         sinks = declare(self, "sinks", "", "sinks whose SinkReport acked_seq also paces the stream, comma-separated "
                         "(e.g. mcap_recorder,rerun_logger); '' = none")
         scenario = scenario_from_parameters(self)
-        self.sim = Simulation(scenario)          # the engine's aligned motion and step count
+        self.sim = Simulation(scenario, build=False)   # the engine's aligned motion and step count (nothing assembled)
         self.n_steps = self.sim.n_steps
         self.dt = self.sim.dt
         self.zoned = not scenario.excitation.is_uniform   # publish the zones' samples too

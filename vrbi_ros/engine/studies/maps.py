@@ -355,7 +355,9 @@ def run_map_batch(batch: MapBatch, *, cache: dict | None = None, progress=None) 
     run: its time divided by the number of runs in it; CPU time of this process, less than
     the wall time when the machine is shared), ``batch`` (runs, columns, wall and CPU time
     of the whole engine run, and its wall time split into ``build_s`` (set-up), ``steps_s``
-    (the engine steps) and ``post_s`` (filter and max YQ or peaks)), ``key``.  ``cache`` is the
+    (the engine steps) and ``post_s`` (filter and max YQ or peaks), and ``setup_cache``: how the
+    set-up got its system and structure inverse, ``memory`` (this worker's ``cache``), ``hit``
+    or ``miss`` (the disk cache, :mod:`.setup_cache`) or ``off``), ``key``.  ``cache`` is the
     Simulation cache of this worker (system and structure inverse).
     """
     from .simulate import Simulation
@@ -388,7 +390,8 @@ def run_map_batch(batch: MapBatch, *, cache: dict | None = None, progress=None) 
         rows.append(by_factor)
     wall, cpu = _time.perf_counter() - t0, _time.process_time() - c0
     info = {"runs": len(runs), "columns": sim.n_columns, "wall_time_s": wall, "cpu_time_s": cpu,
-            "build_s": t1 - t0, "steps_s": t2 - t1, "post_s": _time.perf_counter() - t2}
+            "build_s": t1 - t0, "steps_s": t2 - t1, "post_s": _time.perf_counter() - t2,
+            "setup_cache": sim.cache_status}
     return [{"key": run.key, "record": run.record, "speed_kmh": run.speed_kmh,
              "arrival_offset_s": run.arrival_offset_s, "pga_gal": list(run.pga_gal), "criterion": run.criterion,
              run.result_field: r,

@@ -41,6 +41,7 @@ from ..track_bridge import TrackBridgeSystem
 from ..track_bridge.config import TrackBridgeConfig
 from ..track_bridge.system import TRACK_A
 from ..vehicle import Car, Train, load_vehicle
+from . import setup_cache
 from .scenario import ScenarioConfig, resolve_config_path, scenario_record
 from .superposition import column_layout, split_column_layout
 
@@ -104,8 +105,12 @@ class RunResult:
     ballast_by_region: np.ndarray = None  # (n, 3, 2) max |rail - support| per REGIONS, [lateral, vertical] [m]
     energy: np.ndarray = None       # (n, len(ENERGY_TERMS)) energy balance [J] (runs with energy=True)
     criteria_signals: dict = None   # criterion -> (n, cars, 4[, 2]) signal (criteria.CRITERIA; None: not applicable)
+    #: what the run took on the clock [s]: set-up (the Simulation's construction) + stepping + post-processing
     wall_time_s: float = 0.0
     summary: dict = field(default_factory=dict)
+    setup_s: float = 0.0            # [s] construction of the Simulation (record, system, inverse, stepper)
+    stepping_s: float = 0.0         # [s] the time steps (with their outputs)
+    post_s: float = 0.0             # [s] the summary (criteria) and the disk cache's update
 
 
 class Simulation:
@@ -140,8 +145,12 @@ class Simulation:
 
     def __init__(self, scenario: ScenarioConfig, *, columns: str = "single", track_a: tuple | None = None,
                  cache: dict | None = None, members=None, build: bool = True, approach_split: bool = False,
-                 energy: bool = False):
+                 energy: bool = False, disk_cache: bool | None = None):
+        t_start = _time.perf_counter()
         self.scenario = sc = scenario
+        self.cache_status = "off"
+        self.setup_s = 0.0
+        self._disk_entry = None
         if energy and columns != "single":
             raise ValueError('the energy balance follows one state column: use columns="single"')
         if approach_split and columns != "superposition":
@@ -224,18 +233,9 @@ class Simulation:
             self.stepper = None
             return
         cache = {} if cache is None else cache
-        key = (resolve_config_path(sc.track_bridge).resolve(), round(before, 9), round(after, 9))
-        if cache.get("system_key") != key:
-            cache.clear()
-            cache["system_key"] = key
-            cache["system"] = TrackBridgeSystem(tb_cfg, track_a_before=before, track_a_after=after)
-            cache["line"] = TrackLine(cache["system"], TRACK_A)
+        self.cache_status = self._structure(cache, tb_cfg, before, after, setup_cache.enabled(disk_cache))
         self.system = cache["system"]
         line = cache["line"]
-        if cache.get("inverse_dt") != self.dt:
-            from ..coupling.stepper import StructureInverse
-            cache["inverse"] = StructureInverse(self.system, line, self.dt, (line.start, line.end))
-            cache["inverse_dt"] = self.dt
         self.columns = columns
         self.approach_layout = None
         if columns == "single":
@@ -261,6 +261,52 @@ class Simulation:
         # the zones' ground sample of every step, (n + 1, 12, k) for acc, vel, disp
         self._ground = self._ground_table() if columns == "superposition" else tuple(
             q[:self.n_steps + 1].reshape(-1, 3 * len(ZONES), 1) for q in self._padded_arrays(self.support))
+        self.setup_s = _time.perf_counter() - t_start
+
+    def _structure(self, cache: dict, tb_cfg, before: float, after: float, disk: bool) -> str:
+        """Put the track-bridge system, its track line A and the structure inverse of this
+        run's mesh and time step into ``cache`` (kept there for the next Simulation on the same
+        mesh and step); from the disk cache (:mod:`.setup_cache`) when ``disk``.  Returns how:
+        ``"memory"`` (all in ``cache`` already), ``"hit"`` (loaded from the disk cache),
+        ``"miss"`` (computed, then written to it) or ``"off"`` (computed, no disk cache)."""
+        from ..coupling.stepper import StructureInverse
+
+        key = (resolve_config_path(self.scenario.track_bridge).resolve(), round(before, 9), round(after, 9))
+        if cache.get("system_key") == key and cache.get("inverse_dt") == self.dt:
+            self._disk_entry = cache.get("disk")
+            return "memory"
+        if cache.get("system_key") != key:
+            cache.clear()
+
+        def build() -> setup_cache.SetupEntry:
+            if cache.get("system_key") == key:
+                system, line = cache["system"], cache["line"]
+            else:
+                system = TrackBridgeSystem(tb_cfg, track_a_before=before, track_a_after=after)
+                line = TrackLine(system, TRACK_A)
+            return setup_cache.SetupEntry(system, line, StructureInverse(system, line, self.dt, (line.start, line.end)))
+
+        status = "off"
+        if disk:
+            store = cache.get("disk_store") or setup_cache.SetupCache()
+            disk_key = setup_cache.setup_key(tb_cfg, (before, after), self.dt)
+            entry, status = setup_cache.load_or_build(disk_key, tb_cfg, build, cache=store)
+            cache["disk_store"] = store
+            cache["disk"] = self._disk_entry = (store, disk_key, entry)
+        else:
+            entry = build()
+            cache.pop("disk", None)
+        cache.update(system_key=key, system=entry.system, line=entry.line, inverse=entry.inverse, inverse_dt=self.dt)
+        return status
+
+    def save_setup(self) -> bool:
+        """Add the windows of the Woodbury correction this run made (and any structure part)
+        to its disk-cache entry, for the next run on the same mesh (:meth:`run` does it at its
+        end).  True if the entry was rewritten."""
+        if self._disk_entry is None:
+            return False
+        store, key, entry = self._disk_entry
+        return store.update(key, entry)
 
     def _aligned_motion(self, sc: ScenarioConfig, columns: str, span: float):
         """Every zone's processed motion of ``sc`` from the run's start on, faded in from rest
@@ -505,12 +551,16 @@ class Simulation:
                 energy[i] = list(self.energy.values().values())
             if progress is not None:
                 progress(i, n - 1)
-        wall = _time.perf_counter() - t0
+        t1 = _time.perf_counter()
         result = RunResult(np.arange(n) * self.dt, out["V"], out["H"], out["x"], out["yq"], out["syq"],
                            out["lvl"].astype(np.int8), out["md"], out["ma"], out["bl"], out["bv"], out["g"],
-                           out["Vf"], out["Hf"], wall_time_s=wall, abutment_kink=out["kink"],
-                           ballast_by_region=out["reg"], energy=energy)
+                           out["Vf"], out["Hf"], abutment_kink=out["kink"],
+                           ballast_by_region=out["reg"], energy=energy, setup_s=self.setup_s, stepping_s=t1 - t0)
         result.summary = self.summary(result)
+        self.save_setup()
+        result.post_s = _time.perf_counter() - t1
+        result.wall_time_s = result.setup_s + result.stepping_s + result.post_s
+        result.summary.update(wall_time_s=result.wall_time_s, post_s=result.post_s)
         return result
 
     def _store(self, out, i, r: StepResult) -> None:
@@ -551,6 +601,10 @@ class Simulation:
             "steps": int(r.time.size - 1),
             "simulated_time_s": float(r.time[-1]),
             "wall_time_s": r.wall_time_s,
+            "setup_s": r.setup_s,
+            "stepping_s": r.stepping_s,
+            "post_s": r.post_s,
+            "cache": self.cache_status,
             "max_yq": float(s.max_yq),
             "level": s.level_name,
             "max_yq_per_wheelset": s.wheelset_max_yq.reshape(-1).tolist(),
@@ -628,6 +682,7 @@ class Simulation:
                 m = i - first + 1
                 V[first:i + 1], H[first:i + 1] = self.car.contact_forces(*states[:, :m], gravity=gravity)
                 first = i + 1
+        self.save_setup()
         return np.arange(n) * self.dt, V, H
 
 

@@ -1,0 +1,447 @@
+"""Disk cache of a run's structural set-up: the assembled track-bridge system, its track line,
+and the structure inverse (the factorisations of K_bar and the band of element-pair blocks of
+K_bar^-1 among the contact DOFs, with the windows of the Woodbury correction).
+
+That set-up depends on the structure alone: the track-bridge configuration, the modelled
+track-A extents (the mesh), the time step and Newmark's parameters (K_bar = K + a0 M + a1 C)
+and the code that computes it.  It does not depend on the vehicle, the number of cars, the
+speed, the record, its PGA or the excitation model (the system carries the seismic matrices of
+every zone; the inverse covers the whole line), so every run on the same mesh and step shares
+one entry: ``vrbi simulate`` of any train and record, every worker of a safety map, the node
+graph's solver.
+
+Key (hex SHA-256 of a JSON document, :func:`setup_key`): :data:`CACHE_FORMAT`; a digest of the
+source of every module of :mod:`vrbi_ros.engine` (any change of the engine's code misses);
+the versions of Python, numpy, scipy and numba and the machine type (their round-off is part
+of the numbers); every field of the :class:`~vrbi_ros.engine.track_bridge.config.TrackBridgeConfig`
+as loaded (not the YAML text: comments do not matter); the track-A extents before / after the
+bridge [m] as given to the system (``repr``, exact); the track of the line (A); the time step
+``repr(dt)`` and Newmark's beta and gamma.
+
+Files, under :func:`cache_dir` / ``setup``: ``<key>.npz`` (a JSON manifest and every array
+but the inverse blocks) and ``<key>.blocks.npy`` (the blocks, about 57 MB for the default
+moving train's mesh, memory-mapped when read: the pages are shared between processes).  Both
+are written atomically (:func:`~vrbi_ros.engine.paths.atomic_path`), the blocks first; the
+manifest holds the blocks file's size and CRC-32, and every member of the ``.npz`` carries its
+own CRC-32 (checked by ``zipfile`` on reading).  A missing, truncated or corrupt entry, or one
+of another key, is a miss: the set-up is computed and the entry written again (a warning the
+first time per process), never a wrong number: a cached set-up holds the very arrays the
+computation gave, so a run that loads it gives bit-identical results.
+
+Windows of the Woodbury correction (:class:`~vrbi_ros.engine.coupling.stepper.Window`) are made
+while the train moves; :meth:`SetupCache.update` adds those a run made to the entry (the
+``.npz`` only) after the run, so that the next run loads them too.
+
+Bounded: after each write, the oldest entries (by last use: a hit touches its files) are
+removed until the ``setup`` directory holds at most ``VRBI_CACHE_MAX_MB`` megabytes (default
+1024, about 15 entries of the default mesh); the entry just written is kept.
+
+Environment: ``VRBI_CACHE_DIR`` (the cache directory; default ``$XDG_CACHE_HOME/vrbi_ros`` or
+``~/.cache/vrbi_ros``), ``VRBI_NO_CACHE`` (set and not ``0``: no disk cache, as
+``vrbi simulate --no-cache``), ``VRBI_CACHE_MAX_MB``.
+
+Arrays are stored with ``np.save`` and read with ``np.load(allow_pickle=False)``; the objects
+are rebuilt from the manifest, for a fixed list of the engine's classes only (no pickle).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import io
+import json
+import os
+import platform
+import sys
+import time
+import warnings
+import zlib
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+import scipy
+import scipy.sparse as sp
+
+from ..paths import atomic_path
+
+#: version of the entries' layout; bump it when what is stored or how changes
+CACHE_FORMAT = 1
+#: default bound of the ``setup`` directory [MB] (``VRBI_CACHE_MAX_MB``)
+DEFAULT_MAX_MB = 1024
+_warned: set = set()
+
+
+def cache_dir() -> Path:
+    """The cache directory of vrbi_ros: ``VRBI_CACHE_DIR``, else ``$XDG_CACHE_HOME/vrbi_ros``,
+    else ``~/.cache/vrbi_ros``."""
+    explicit = os.environ.get("VRBI_CACHE_DIR")
+    if explicit:
+        return Path(explicit).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg).expanduser() if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
+    return base / "vrbi_ros"
+
+
+def enabled(requested: bool | None = None) -> bool:
+    """Whether a run uses the disk cache: ``requested`` if given, else on unless
+    ``VRBI_NO_CACHE`` is set (to anything but ``0`` or empty)."""
+    if requested is not None:
+        return bool(requested)
+    return os.environ.get("VRBI_NO_CACHE", "0") in ("", "0")
+
+
+def max_bytes() -> int:
+    try:
+        mb = float(os.environ.get("VRBI_CACHE_MAX_MB", DEFAULT_MAX_MB))
+    except ValueError:
+        mb = DEFAULT_MAX_MB
+    return int(max(mb, 0.0) * 1e6)
+
+
+def warn_once(what: str, message: str) -> None:
+    """A RuntimeWarning, the first time per process for ``what``."""
+    if what not in _warned:
+        _warned.add(what)
+        warnings.warn(f"vrbi_ros setup cache: {message}", RuntimeWarning, stacklevel=3)
+
+
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """SHA-256 of the source of every module of vrbi_ros.engine (path and bytes)."""
+    engine = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    files = sorted(engine.rglob("*.py"))
+    for p in files:
+        h.update(str(p.relative_to(engine)).encode())
+        h.update(b"\0")
+        h.update(p.read_bytes())
+    if not files:                                         # no sources to read (a zipped install)
+        from vrbi_ros import __version__
+        h.update(f"vrbi_ros {__version__} {time.time()}".encode())      # never reuse an entry then
+    return h.hexdigest()
+
+
+def _libraries() -> dict:
+    try:
+        import numba
+        numba_version = numba.__version__
+    except ImportError:                                   # pragma: no cover
+        numba_version = None
+    return {"python": sys.version.split()[0], "numpy": np.__version__, "scipy": scipy.__version__,
+            "numba": numba_version, "machine": platform.machine()}
+
+
+def setup_key(tb_cfg, track_a: tuple[float, float], dt: float, *, track: str = "A") -> str:
+    """The cache key of a run's structural set-up (module docstring): hex SHA-256."""
+    from ..integration import NewmarkCoefficients
+
+    coef = NewmarkCoefficients(dt)
+    payload = {
+        "format": CACHE_FORMAT,
+        "code": code_digest(),
+        "libraries": _libraries(),
+        "track_bridge": dataclasses.asdict(tb_cfg),
+        "track_a_m": [repr(float(x)) for x in track_a],
+        "track": track,
+        "dt_s": repr(float(coef.dt)),
+        "newmark": {"beta": repr(float(coef.beta)), "gamma": repr(float(coef.gamma))},
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------------------- encoding
+
+def _classes() -> dict:
+    """The engine classes an entry may hold (rebuilt without their constructors)."""
+    from ..coupling.contact import TrackLine
+    from ..coupling.stepper import StructureInverse, StructurePart, Window
+    from ..integration.banded import BandedSPDSolver
+    from ..integration.newmark import NewmarkCoefficients
+    from ..track_bridge.system import RayleighDamping, TrackBridgeSystem
+    return {c.__name__: c for c in (TrackBridgeSystem, TrackLine, StructureInverse, StructurePart, Window,
+                                    BandedSPDSolver, RayleighDamping, NewmarkCoefficients)}
+
+
+_SPARSE = {"csr": sp.csr_matrix, "csc": sp.csc_matrix}
+_SPARSE_ARRAY = {"csr": sp.csr_array, "csc": sp.csc_array}
+
+
+class _Encoder:
+    """Turns an object graph into a JSON manifest and named arrays."""
+
+    def __init__(self, refs: dict):
+        self.refs = {id(v): k for k, v in refs.items()}   # objects stored by name (given back when loading)
+        self.arrays: dict[str, np.ndarray] = {}
+        self.classes = {c: n for n, c in _classes().items()}
+
+    def array(self, a: np.ndarray) -> dict:
+        if a.dtype.hasobject:
+            raise TypeError("object arrays are not stored")
+        name = f"a{len(self.arrays)}"
+        self.arrays[name] = a
+        return {"array": name}
+
+    def __call__(self, x):
+        if id(x) in self.refs:
+            return {"ref": self.refs[id(x)]}
+        if x is None or isinstance(x, (bool, str)):
+            return x
+        if isinstance(x, (int, float)) and type(x) in (int, float):
+            return {"float": repr(x)} if isinstance(x, float) else x
+        if isinstance(x, np.generic):
+            v = x.item()
+            if not isinstance(v, (bool, int, float)):
+                raise TypeError(f"cannot store a {type(x).__name__} scalar")
+            return {"scalar": x.dtype.str, "value": repr(v) if isinstance(v, float) else v}
+        if isinstance(x, np.ndarray):
+            if type(x) is not np.ndarray:
+                x = np.asarray(x)
+            return self.array(x)
+        if sp.issparse(x) and x.format in _SPARSE:
+            return {"sparse": x.format, "kind": "array" if isinstance(x, sp.sparray) else "matrix",
+                    "shape": list(x.shape), "data": self.array(x.data),
+                    "indices": self.array(x.indices), "indptr": self.array(x.indptr)}
+        if isinstance(x, OrderedDict):
+            return {"odict": [[self(k), self(v)] for k, v in x.items()]}
+        if isinstance(x, dict):
+            return {"dict": [[self(k), self(v)] for k, v in x.items()]}
+        if isinstance(x, tuple):
+            return {"tuple": [self(v) for v in x]}
+        if isinstance(x, list):
+            return {"list": [self(v) for v in x]}
+        if isinstance(x, frozenset):
+            return {"frozenset": [self(v) for v in sorted(x)]}
+        cls = type(x)
+        if cls in self.classes:
+            if dataclasses.is_dataclass(x):
+                return {"dataclass": self.classes[cls],
+                        "fields": {f.name: self(getattr(x, f.name)) for f in dataclasses.fields(x)}}
+            return {"object": self.classes[cls], "state": {k: self(v) for k, v in vars(x).items()}}
+        raise TypeError(f"cannot store a {cls.__module__}.{cls.__qualname__}")
+
+
+class _Decoder:
+    def __init__(self, arrays, refs: dict):
+        self.arrays, self.refs = arrays, refs
+        self.classes = _classes()
+
+    def __call__(self, x):
+        if x is None or isinstance(x, (bool, str, int)):
+            return x
+        if isinstance(x, dict):
+            (tag, value), *rest = x.items()
+            if tag == "ref":
+                return self.refs[value]
+            if tag == "float":
+                return float(value)
+            if tag == "scalar":
+                v = x["value"]
+                return np.dtype(value).type(float(v) if isinstance(v, str) else v)
+            if tag == "array":
+                return self.arrays[value]
+            if tag == "sparse":
+                parts = (self(x["data"]), self(x["indices"]), self(x["indptr"]))
+                cls = _SPARSE_ARRAY[value] if x.get("kind") == "array" else _SPARSE[value]
+                return cls(parts, shape=tuple(x["shape"]))
+            if tag == "odict":
+                return OrderedDict((self(k), self(v)) for k, v in value)
+            if tag == "dict":
+                return {self(k): self(v) for k, v in value}
+            if tag == "tuple":
+                return tuple(self(v) for v in value)
+            if tag == "list":
+                return [self(v) for v in value]
+            if tag == "frozenset":
+                return frozenset(self(v) for v in value)
+            if tag == "dataclass":
+                return self.classes[value](**{k: self(v) for k, v in x["fields"].items()})
+            if tag == "object":
+                obj = object.__new__(self.classes[value])
+                obj.__dict__.update({k: self(v) for k, v in x["state"].items()})
+                return obj
+        raise ValueError(f"unknown manifest entry {str(x)[:80]!r}")
+
+
+def _crc32(a: np.ndarray) -> int:
+    return zlib.crc32(memoryview(np.ascontiguousarray(a)).cast("B"))
+
+
+# ---------------------------------------------------------------------------------- the cache
+
+@dataclasses.dataclass
+class SetupEntry:
+    """What an entry holds: the system, its line, the structure inverse."""
+
+    system: object
+    line: object
+    inverse: object
+
+
+class SetupCache:
+    """The ``setup`` directory of the cache (created on first write)."""
+
+    def __init__(self, directory: str | Path | None = None):
+        self.directory = Path(directory) if directory is not None else cache_dir() / "setup"
+        self._windows: dict[str, dict] = {}               # key -> {(part, window key): window} in its file
+        self._crc: dict[str, int] = {}                    # key -> CRC-32 of its blocks file (checked)
+
+    def paths(self, key: str) -> tuple[Path, Path]:
+        return self.directory / f"{key}.npz", self.directory / f"{key}.blocks.npy"
+
+    def load(self, key: str, cfg) -> SetupEntry | None:
+        """The entry of ``key`` (its system built on ``cfg``), or None if there is none or it
+        cannot be used (a warning, once, when it exists but is damaged: it will be rewritten)."""
+        main, blocks_path = self.paths(key)
+        if not main.exists():
+            return None
+        try:
+            with np.load(main, allow_pickle=False) as z:
+                manifest = json.loads(bytes(z["manifest"]).decode())
+                if manifest.get("key") != key or manifest.get("format") != CACHE_FORMAT:
+                    raise ValueError("the entry holds another key")
+                arrays = {name: z[name] for name in z.files if name != "manifest"}
+            if blocks_path.stat().st_size != manifest["blocks"]["file_size"]:
+                raise ValueError(f"{blocks_path.name} is {blocks_path.stat().st_size} bytes, "
+                                 f"expected {manifest['blocks']['file_size']} (truncated?)")
+            blocks = np.load(blocks_path, mmap_mode="r", allow_pickle=False)
+            if (list(blocks.shape) != manifest["blocks"]["shape"] or blocks.dtype.str != manifest["blocks"]["dtype"]
+                    or _crc32(blocks) != manifest["blocks"]["crc32"]):
+                raise ValueError(f"{blocks_path.name}: shape, type or checksum differs from the manifest")
+            arrays[manifest["blocks"]["array"]] = np.asarray(blocks)             # a plain view of the mapping
+            refs = {"cfg": cfg}
+            decode = _Decoder(arrays, refs)
+            # the system first, then the objects referring to it
+            refs["system"] = decode(manifest["system"])
+            refs["line"] = decode(manifest["line"])
+            inverse = decode(manifest["inverse"])
+        except Exception as exc:                          # noqa: BLE001 - a damaged entry is a miss
+            warn_once("damaged", f"entry {main.name} cannot be used ({type(exc).__name__}: {exc}); "
+                                 f"computing the set-up again and rewriting it")
+            return None
+        self._windows[key] = _windows_of(inverse)
+        self._crc[key] = manifest["blocks"]["crc32"]
+        now = time.time()
+        for p in (main, blocks_path):
+            try:
+                os.utime(p, (now, now))                   # last use, for pruning
+            except OSError:
+                pass
+        return SetupEntry(refs["system"], refs["line"], inverse)
+
+    def store(self, key: str, entry: SetupEntry, *, blocks: bool = True) -> bool:
+        """Write ``entry`` under ``key`` (atomically; the blocks file unless ``blocks`` is
+        False: it is there already); then prune.  False (and a warning, once) if it cannot."""
+        main, blocks_path = self.paths(key)
+        try:
+            inv = entry.inverse
+            enc = _Encoder({"cfg": entry.system.cfg})
+            manifest = {"format": CACHE_FORMAT, "key": key}
+            manifest["system"] = enc(entry.system)
+            enc.refs[id(entry.system)] = "system"
+            manifest["line"] = enc(entry.line)
+            enc.refs[id(entry.line)] = "line"
+            block_array = inv.blocks
+            enc.refs[id(block_array)] = "__blocks__"
+            windows = self._windows.get(key, {})
+            saved = {}
+            for comps, part in inv._parts.items():       # every window known: those in memory and those loaded
+                extra = [(wk, w) for (c, wk), w in windows.items()
+                         if c == comps and wk is not None and wk not in part._windows]
+                if extra:
+                    saved[comps] = part._windows
+                    part._windows = OrderedDict(list(part._windows.items()) + extra)
+            try:
+                manifest["inverse"] = enc(inv)
+                known = _windows_of(inv)
+            finally:
+                for comps, original in saved.items():
+                    inv._parts[comps]._windows = original
+            manifest["inverse"] = _replace_ref(manifest["inverse"], "__blocks__", {"array": "blocks"})
+            crc = self._crc.get(key) if not blocks else None
+            manifest["blocks"] = {"array": "blocks", "shape": list(block_array.shape),
+                                  "dtype": block_array.dtype.str,
+                                  "crc32": _crc32(block_array) if crc is None else crc}
+            self.directory.mkdir(parents=True, exist_ok=True)
+            if blocks or not blocks_path.exists():
+                with atomic_path(blocks_path) as tmp:
+                    np.save(tmp, np.ascontiguousarray(block_array), allow_pickle=False)
+            manifest["blocks"]["file_size"] = blocks_path.stat().st_size
+            text = np.frombuffer(json.dumps(manifest).encode(), dtype=np.uint8)
+            with atomic_path(main) as tmp:
+                np.savez(tmp, manifest=text, **enc.arrays)
+        except Exception as exc:                          # noqa: BLE001 - a cache that cannot be written is no cache
+            warn_once("store", f"cannot write an entry under {self.directory} ({type(exc).__name__}: {exc}); "
+                               f"running without it")
+            return False
+        self._windows[key] = known
+        self._crc[key] = manifest["blocks"]["crc32"]
+        self.prune(keep={main.name, blocks_path.name})
+        return True
+
+    def update(self, key: str, entry: SetupEntry) -> bool:
+        """After a run: rewrite the entry's ``.npz`` if the run made windows (or structure
+        parts) it does not hold yet (those it loaded are kept).  True if it wrote."""
+        known = self._windows.get(key)
+        if known is None or _windows_of(entry.inverse).keys() <= known.keys():
+            return False
+        return self.store(key, entry, blocks=False)
+
+    def prune(self, keep=frozenset()) -> None:
+        """Remove the least recently used entries until the directory holds at most
+        ``VRBI_CACHE_MAX_MB`` (the files named in ``keep`` stay)."""
+        try:
+            files = [p for p in self.directory.iterdir() if p.is_file()]
+            stats = {p: p.stat() for p in files}
+        except OSError:
+            return
+        limit = max_bytes()
+        total = sum(s.st_size for s in stats.values())
+        if total <= limit:
+            return
+        entries: dict[str, list[Path]] = {}
+        for p in files:
+            entries.setdefault(p.name.split(".", 1)[0], []).append(p)
+        order = sorted(entries.items(), key=lambda kv: max(stats[p].st_mtime for p in kv[1]))
+        for _, paths in order:
+            if total <= limit:
+                break
+            if any(p.name in keep for p in paths):
+                continue
+            for p in paths:
+                try:
+                    p.unlink()
+                    total -= stats[p].st_size
+                except OSError:
+                    pass
+
+
+def _replace_ref(tree, ref: str, new):
+    if isinstance(tree, dict):
+        if tree.get("ref") == ref and len(tree) == 1:
+            return new
+        return {k: _replace_ref(v, ref, new) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [_replace_ref(v, ref, new) for v in tree]
+    return tree
+
+
+def _windows_of(inverse) -> dict:
+    """{(part components, window rows): window} of every structure part of ``inverse``, and
+    {(part components, None): None} for each part (a new part is news too)."""
+    out = {(comps, None): None for comps in inverse._parts}
+    out.update({(comps, wk): w for comps, part in inverse._parts.items() for wk, w in part._windows.items()})
+    return out
+
+
+def load_or_build(key: str, cfg, build, *, cache: SetupCache | None = None) -> tuple[SetupEntry, str]:
+    """The set-up of ``key``: loaded (``"hit"``) or built by ``build()`` and stored
+    (``"miss"``)."""
+    cache = cache or SetupCache()
+    entry = cache.load(key, cfg)
+    if entry is not None:
+        return entry, "hit"
+    entry = build()
+    cache.store(key, entry)
+    return entry, "miss"
