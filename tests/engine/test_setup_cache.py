@@ -59,7 +59,7 @@ def test_cached_run_is_bit_identical(cache_dir):
     sim_miss, miss = _run()
     assert sim_miss.cache_status == "miss"
     files = sorted(p.name.split(".", 1)[1] for p in cache_dir.iterdir())
-    assert files == ["blocks.npy", "npz"]
+    assert files == ["blocks.npy", "npz", "windows.npz"]
     sim_hit, hit = _run()
     assert sim_hit.cache_status == "hit"
     for r in (miss, hit):
@@ -109,7 +109,7 @@ def test_damaged_entry_is_detected_and_rebuilt(cache_dir, damage):
     again (the same numbers as without the cache), rewrites the entry, and the next run hits."""
     _, reference = _run(disk_cache=False)
     _run()
-    (main,) = cache_dir.glob("*.npz")
+    (main,) = [p for p in cache_dir.glob("*.npz") if not p.name.endswith(".windows.npz")]
     (blocks,) = cache_dir.glob("*.blocks.npy")
     if damage == "blocks_flipped":
         _corrupt_middle(blocks)
@@ -129,6 +129,24 @@ def test_damaged_entry_is_detected_and_rebuilt(cache_dir, damage):
         sim, again = _run()
     assert sim.cache_status == "hit"
     _assert_identical(reference, again)
+
+
+def test_damaged_windows_file_costs_only_its_windows(cache_dir):
+    """A damaged windows file: one warning, the entry still hits (its windows are made
+    again and the file rewritten after the run), the same numbers."""
+    _, reference = _run(disk_cache=False)
+    _run()
+    (windows,) = cache_dir.glob("*.windows.npz")
+    windows.write_bytes(windows.read_bytes()[:100])
+    with pytest.warns(RuntimeWarning, match="windows are made again"):
+        sim, r = _run()
+    assert sim.cache_status == "hit"
+    _assert_identical(reference, r)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sim, r = _run()
+    assert sim.cache_status == "hit"
+    _assert_identical(reference, r)
 
 
 def test_key_holds_the_mesh_step_and_structure_only(cache_dir):
@@ -153,7 +171,7 @@ def test_key_holds_the_mesh_step_and_structure_only(cache_dir):
     assert sim.cache_status == "hit"
     sim = Simulation(load_scenario("moving_train").with_overrides(**{**SHORT, "dt_s": 0.004}))
     assert sim.cache_status == "miss"
-    assert len(list(cache_dir.glob("*.npz"))) == 2
+    assert len(list(cache_dir.glob("*.blocks.npy"))) == 2
 
 
 def test_other_vehicle_hits_the_same_entry(cache_dir):
@@ -197,7 +215,7 @@ def test_prune_keeps_the_cache_bounded(cache_dir, monkeypatch):
     sim, _ = _run(dt_s=0.004)
     assert sim.cache_status == "miss"
     left = {p.name for p in cache_dir.iterdir()}
-    assert not (left & first) and len(left) == 2
+    assert not (left & first) and len(left) == 3
 
 
 def test_unwritable_cache_warns_once_and_runs(cache_dir, monkeypatch):

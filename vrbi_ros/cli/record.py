@@ -25,7 +25,10 @@ import numpy as np
 from vrbi_ros.cli.common import (GAL, IMAGE_FORMATS, add_record_file_options, atomic_path, check_output_file,
                                  print_json)
 from vrbi_ros.engine import config as cfg
-from vrbi_ros.engine.motion import AXIS, GroundMotion, ProcessingConfig, process_record
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:                        # engine.motion (scipy.signal, ...) is imported where it is used:
+    from vrbi_ros.engine.motion import GroundMotion, ProcessingConfig   # every ``vrbi`` command builds this parser
 from vrbi_ros.engine.records import FORMATS, PROCESSING_KEYS, load_record, registry, resolve_processing
 
 CSV_HEADER = ",".join(["time_s"] + [f"{q}_{axis}_{unit}" for q, unit in (("acc", "mps2"), ("vel", "mps"), ("disp", "m"))
@@ -135,6 +138,7 @@ def _motion(args: argparse.Namespace):
     record = load_record(args.record, fmt=args.fmt, dt=args.record_dt, units=args.record_units,
                          vertical=args.vertical_record, horizontal=args.horizontal)
     pga = None if args.pga is None else args.pga * GAL
+    from vrbi_ros.engine.motion import process_record
     return process_record(record, pga=pga, config=processing), record, processing
 
 
@@ -229,6 +233,7 @@ def _figure(motion: GroundMotion, record=None, processing: ProcessingConfig | No
     filter's pads marked.  The caption says the motion is processed (Ormsby corners, baseline
     order when ``processing`` is given, scale) and, given the ``record``, names its source
     and any substitute caveat."""
+    from vrbi_ros.engine.motion import AXIS
     from vrbi_ros.io.figures import mark_record, new_figure, record_end_s, record_legend, record_view, wrap_title
 
     ncol = len(motion.components)

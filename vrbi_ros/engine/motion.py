@@ -29,7 +29,7 @@ import math
 from fractions import Fraction
 
 import numpy as np
-from scipy import fft, interpolate, signal
+from scipy import fft
 
 from vrbi_ros.engine.config import param
 from vrbi_ros.engine.records import Record
@@ -264,10 +264,12 @@ def resample(a: np.ndarray, dt_in: float, dt_out: float) -> np.ndarray:
     zero-phase) if their ratio is a fraction with denominator <= 1000, else a cubic spline."""
     ratio = Fraction(dt_in / dt_out).limit_denominator(1000)
     if abs(float(ratio) - dt_in / dt_out) > 1e-9 * dt_in / dt_out:
+        from scipy import interpolate                    # here: scipy.interpolate and .signal take long to import
         t_out = np.arange(0.0, (a.size - 1) * dt_in + 0.5 * dt_out, dt_out)
         return interpolate.CubicSpline(np.arange(a.size) * dt_in, a)(t_out)
     if ratio == 1:
         return np.asarray(a, dtype=float).copy()
+    from scipy import signal
     return signal.resample_poly(a, ratio.numerator, ratio.denominator)
 
 

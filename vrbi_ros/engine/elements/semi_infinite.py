@@ -34,7 +34,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import quad
 
 U, V, W, THETA, PHI, PSI = range(6)
 
@@ -53,6 +52,7 @@ class SemiInfiniteMatrices:
 
 
 def _integral(f) -> float:
+    from scipy.integrate import quad                     # here: only an assembly needs it (not a cached set-up)
     value, _ = quad(f, 0.0, np.inf, limit=200, epsabs=0.0, epsrel=1e-13)
     return value
 

@@ -19,18 +19,20 @@ bridge [m] as given to the system (``repr``, exact); the track of the line (A); 
 ``repr(dt)`` and Newmark's beta and gamma.
 
 Files, under :func:`cache_dir` / ``setup``: ``<key>.npz`` (a JSON manifest and every array
-but the inverse blocks) and ``<key>.blocks.npy`` (the blocks, about 57 MB for the default
-moving train's mesh, memory-mapped when read: the pages are shared between processes).  Both
-are written atomically (:func:`~vrbi_ros.engine.paths.atomic_path`), the blocks first; the
-manifest holds the blocks file's size and CRC-32, and every member of the ``.npz`` carries its
-own CRC-32 (checked by ``zipfile`` on reading).  A missing, truncated or corrupt entry, or one
-of another key, is a miss: the set-up is computed and the entry written again (a warning the
-first time per process), never a wrong number: a cached set-up holds the very arrays the
-computation gave, so a run that loads it gives bit-identical results.
-
-Windows of the Woodbury correction (:class:`~vrbi_ros.engine.coupling.stepper.Window`) are made
-while the train moves; :meth:`SetupCache.update` adds those a run made to the entry (the
-``.npz`` only) after the run, so that the next run loads them too.
+but the inverse blocks), ``<key>.blocks.npy`` (the blocks, about 57 MB for the default moving
+train's mesh, memory-mapped when read: the pages are shared between processes) and
+``<key>.windows.npz`` (the windows of the Woodbury correction,
+:class:`~vrbi_ros.engine.coupling.stepper.Window`, that runs on the mesh made: a train makes
+them as it moves; :meth:`SetupCache.update`, called after a run, adds those the run made, so
+that the next run loads them too).  Each is written atomically
+(:func:`~vrbi_ros.engine.paths.atomic_path`), the blocks before the ``.npz``; the manifest
+holds the blocks file's size and CRC-32, and every member of an ``.npz`` carries its own
+CRC-32 (checked by ``zipfile`` on reading).  A missing, truncated or corrupt entry, or one of
+another key, is a miss: the set-up is computed and the entry written again (a warning the
+first time per process); a damaged windows file only costs its windows.  Never a wrong
+number: a cached set-up holds the very arrays the computation gave, so a run that loads it
+gives bit-identical results.  Only what the set-up computed is written, never a system held
+in memory that a caller may have changed (``Simulation._structure``).
 
 Bounded: after each write, the oldest entries (by last use: a hit touches its files) are
 removed until the ``setup`` directory holds at most ``VRBI_CACHE_MAX_MB`` megabytes (default
@@ -49,7 +51,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import io
 import json
 import os
 import platform
@@ -285,23 +286,20 @@ class SetupCache:
     def __init__(self, directory: str | Path | None = None):
         self.directory = Path(directory) if directory is not None else cache_dir() / "setup"
         self._windows: dict[str, dict] = {}               # key -> {(part, window key): window} in its file
-        self._crc: dict[str, int] = {}                    # key -> CRC-32 of its blocks file (checked)
 
-    def paths(self, key: str) -> tuple[Path, Path]:
-        return self.directory / f"{key}.npz", self.directory / f"{key}.blocks.npy"
+    def paths(self, key: str) -> tuple[Path, Path, Path]:
+        """The entry's files: the ``.npz`` (manifest and arrays), the blocks, the windows."""
+        return (self.directory / f"{key}.npz", self.directory / f"{key}.blocks.npy",
+                self.directory / f"{key}.windows.npz")
 
     def load(self, key: str, cfg) -> SetupEntry | None:
         """The entry of ``key`` (its system built on ``cfg``), or None if there is none or it
         cannot be used (a warning, once, when it exists but is damaged: it will be rewritten)."""
-        main, blocks_path = self.paths(key)
+        main, blocks_path, windows_path = self.paths(key)
         if not main.exists():
             return None
         try:
-            with np.load(main, allow_pickle=False) as z:
-                manifest = json.loads(bytes(z["manifest"]).decode())
-                if manifest.get("key") != key or manifest.get("format") != CACHE_FORMAT:
-                    raise ValueError("the entry holds another key")
-                arrays = {name: z[name] for name in z.files if name != "manifest"}
+            manifest, arrays = _read_npz(main, key)
             if blocks_path.stat().st_size != manifest["blocks"]["file_size"]:
                 raise ValueError(f"{blocks_path.name} is {blocks_path.stat().st_size} bytes, "
                                  f"expected {manifest['blocks']['file_size']} (truncated?)")
@@ -309,84 +307,94 @@ class SetupCache:
             if (list(blocks.shape) != manifest["blocks"]["shape"] or blocks.dtype.str != manifest["blocks"]["dtype"]
                     or _crc32(blocks) != manifest["blocks"]["crc32"]):
                 raise ValueError(f"{blocks_path.name}: shape, type or checksum differs from the manifest")
-            arrays[manifest["blocks"]["array"]] = np.asarray(blocks)             # a plain view of the mapping
+            arrays["blocks"] = np.asarray(blocks)                 # a plain (read-only) view of the mapping
             refs = {"cfg": cfg}
             decode = _Decoder(arrays, refs)
-            # the system first, then the objects referring to it
-            refs["system"] = decode(manifest["system"])
+            refs["system"] = decode(manifest["system"])          # the system first, then what refers to it
             refs["line"] = decode(manifest["line"])
             inverse = decode(manifest["inverse"])
         except Exception as exc:                          # noqa: BLE001 - a damaged entry is a miss
             warn_once("damaged", f"entry {main.name} cannot be used ({type(exc).__name__}: {exc}); "
                                  f"computing the set-up again and rewriting it")
             return None
+        windows = {}
+        if windows_path.exists():
+            try:
+                manifest_w, arrays_w = _read_npz(windows_path, key)
+                decode = _Decoder(arrays_w, {})
+                windows = {(decode(c), decode(w)): decode(obj) for c, w, obj in manifest_w["windows"]}
+            except Exception as exc:                      # noqa: BLE001 - the windows are made again
+                warn_once("damaged", f"{windows_path.name} cannot be used ({type(exc).__name__}: {exc}); "
+                                     f"its windows are made again")
+                windows = {}
+        for (comps, rows), window in windows.items():
+            if comps in inverse._parts:
+                inverse._parts[comps]._windows[rows] = window
         self._windows[key] = _windows_of(inverse)
-        self._crc[key] = manifest["blocks"]["crc32"]
         now = time.time()
-        for p in (main, blocks_path):
+        for p in (main, blocks_path, windows_path):
             try:
                 os.utime(p, (now, now))                   # last use, for pruning
             except OSError:
                 pass
         return SetupEntry(refs["system"], refs["line"], inverse)
 
-    def store(self, key: str, entry: SetupEntry, *, blocks: bool = True) -> bool:
-        """Write ``entry`` under ``key`` (atomically; the blocks file unless ``blocks`` is
-        False: it is there already); then prune.  False (and a warning, once) if it cannot."""
-        main, blocks_path = self.paths(key)
+    def store(self, key: str, entry: SetupEntry) -> bool:
+        """Write ``entry`` under ``key``: the blocks, then the ``.npz`` (atomically each; its
+        windows in the windows file, :meth:`update`); then prune.  False (and a warning, once)
+        if it cannot."""
+        main, blocks_path, _ = self.paths(key)
+        inv = entry.inverse
+        windows = {comps: part._windows for comps, part in inv._parts.items()}
         try:
-            inv = entry.inverse
             enc = _Encoder({"cfg": entry.system.cfg})
             manifest = {"format": CACHE_FORMAT, "key": key}
             manifest["system"] = enc(entry.system)
             enc.refs[id(entry.system)] = "system"
             manifest["line"] = enc(entry.line)
             enc.refs[id(entry.line)] = "line"
-            block_array = inv.blocks
-            enc.refs[id(block_array)] = "__blocks__"
-            windows = self._windows.get(key, {})
-            saved = {}
-            for comps, part in inv._parts.items():       # every window known: those in memory and those loaded
-                extra = [(wk, w) for (c, wk), w in windows.items()
-                         if c == comps and wk is not None and wk not in part._windows]
-                if extra:
-                    saved[comps] = part._windows
-                    part._windows = OrderedDict(list(part._windows.items()) + extra)
-            try:
-                manifest["inverse"] = enc(inv)
-                known = _windows_of(inv)
-            finally:
-                for comps, original in saved.items():
-                    inv._parts[comps]._windows = original
-            manifest["inverse"] = _replace_ref(manifest["inverse"], "__blocks__", {"array": "blocks"})
-            crc = self._crc.get(key) if not blocks else None
-            manifest["blocks"] = {"array": "blocks", "shape": list(block_array.shape),
-                                  "dtype": block_array.dtype.str,
-                                  "crc32": _crc32(block_array) if crc is None else crc}
+            enc.refs[id(inv.blocks)] = "blocks"
+            for part in inv._parts.values():
+                part._windows = OrderedDict()             # (stored apart)
+            manifest["inverse"] = _replace_ref(enc(inv), "blocks", {"array": "blocks"})
+            manifest["blocks"] = {"shape": list(inv.blocks.shape), "dtype": inv.blocks.dtype.str,
+                                  "crc32": _crc32(inv.blocks)}
             self.directory.mkdir(parents=True, exist_ok=True)
-            if blocks or not blocks_path.exists():
-                with atomic_path(blocks_path) as tmp:
-                    np.save(tmp, np.ascontiguousarray(block_array), allow_pickle=False)
+            with atomic_path(blocks_path) as tmp:
+                np.save(tmp, np.ascontiguousarray(inv.blocks), allow_pickle=False)
             manifest["blocks"]["file_size"] = blocks_path.stat().st_size
-            text = np.frombuffer(json.dumps(manifest).encode(), dtype=np.uint8)
-            with atomic_path(main) as tmp:
-                np.savez(tmp, manifest=text, **enc.arrays)
+            _write_npz(main, manifest, enc.arrays)
         except Exception as exc:                          # noqa: BLE001 - a cache that cannot be written is no cache
             warn_once("store", f"cannot write an entry under {self.directory} ({type(exc).__name__}: {exc}); "
                                f"running without it")
             return False
-        self._windows[key] = known
-        self._crc[key] = manifest["blocks"]["crc32"]
-        self.prune(keep={main.name, blocks_path.name})
+        finally:
+            for comps, w in windows.items():
+                inv._parts[comps]._windows = w
+        self._windows[key] = {}
+        self.update(key, entry)
+        self.prune(keep={p.name for p in self.paths(key)})
         return True
 
     def update(self, key: str, entry: SetupEntry) -> bool:
-        """After a run: rewrite the entry's ``.npz`` if the run made windows (or structure
-        parts) it does not hold yet (those it loaded are kept).  True if it wrote."""
+        """After a run: rewrite the entry's windows file if the run made windows it does not
+        hold yet (it keeps those it held).  True if it wrote."""
         known = self._windows.get(key)
-        if known is None or _windows_of(entry.inverse).keys() <= known.keys():
+        current = {k: w for k, w in _windows_of(entry.inverse).items() if w is not None}
+        if known is None or current.keys() <= known.keys():
             return False
-        return self.store(key, entry, blocks=False)
+        merged = {**known, **current}
+        try:
+            enc = _Encoder({})
+            manifest = {"format": CACHE_FORMAT, "key": key,
+                        "windows": [[enc(c), enc(w), enc(obj)] for (c, w), obj in merged.items()]}
+            _write_npz(self.paths(key)[2], manifest, enc.arrays)
+        except Exception as exc:                          # noqa: BLE001
+            warn_once("store", f"cannot write an entry under {self.directory} ({type(exc).__name__}: {exc}); "
+                               f"running without it")
+            return False
+        self._windows[key] = merged
+        return True
 
     def prune(self, keep=frozenset()) -> None:
         """Remove the least recently used entries until the directory holds at most
@@ -428,11 +436,23 @@ def _replace_ref(tree, ref: str, new):
 
 
 def _windows_of(inverse) -> dict:
-    """{(part components, window rows): window} of every structure part of ``inverse``, and
-    {(part components, None): None} for each part (a new part is news too)."""
-    out = {(comps, None): None for comps in inverse._parts}
-    out.update({(comps, wk): w for comps, part in inverse._parts.items() for wk, w in part._windows.items()})
-    return out
+    """{(part components, window rows): window} of every structure part of ``inverse``."""
+    return {(comps, wk): w for comps, part in inverse._parts.items() for wk, w in part._windows.items()}
+
+
+def _read_npz(path: Path, key: str) -> tuple[dict, dict]:
+    """The manifest and arrays of an ``.npz`` of the cache (every member's CRC-32 checked)."""
+    with np.load(path, allow_pickle=False) as z:
+        manifest = json.loads(bytes(z["manifest"]).decode())
+        if manifest.get("key") != key or manifest.get("format") != CACHE_FORMAT:
+            raise ValueError("the file holds another key or format")
+        return manifest, {name: z[name] for name in z.files if name != "manifest"}
+
+
+def _write_npz(path: Path, manifest: dict, arrays: dict) -> None:
+    text = np.frombuffer(json.dumps(manifest).encode(), dtype=np.uint8)
+    with atomic_path(path) as tmp:
+        np.savez(tmp, manifest=text, **arrays)
 
 
 def load_or_build(key: str, cfg, build, *, cache: SetupCache | None = None) -> tuple[SetupEntry, str]:

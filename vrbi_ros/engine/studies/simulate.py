@@ -268,7 +268,8 @@ class Simulation:
         run's mesh and time step into ``cache`` (kept there for the next Simulation on the same
         mesh and step); from the disk cache (:mod:`.setup_cache`) when ``disk``.  Returns how:
         ``"memory"`` (all in ``cache`` already), ``"hit"`` (loaded from the disk cache),
-        ``"miss"`` (computed, then written to it) or ``"off"`` (computed, no disk cache)."""
+        ``"miss"`` (computed, then written to it) or ``"off"`` (computed, no disk cache; also when
+        only the inverse is computed, on a system held in ``cache``)."""
         from ..coupling.stepper import StructureInverse
 
         key = (resolve_config_path(self.scenario.track_bridge).resolve(), round(before, 9), round(after, 9))
@@ -287,7 +288,7 @@ class Simulation:
             return setup_cache.SetupEntry(system, line, StructureInverse(system, line, self.dt, (line.start, line.end)))
 
         status = "off"
-        if disk:
+        if disk and cache.get("system_key") != key:      # (a system held in memory may be changed: not stored)
             store = cache.get("disk_store") or setup_cache.SetupCache()
             disk_key = setup_cache.setup_key(tb_cfg, (before, after), self.dt)
             entry, status = setup_cache.load_or_build(disk_key, tb_cfg, build, cache=store)
