@@ -236,3 +236,25 @@ def test_cache_dir_follows_xdg(monkeypatch, tmp_path):
     monkeypatch.setenv("VRBI_CACHE_DIR", str(tmp_path / "mine"))
     assert setup_cache.cache_dir() == tmp_path / "mine"
     assert os.environ["VRBI_CACHE_DIR"] == str(tmp_path / "mine")
+
+
+def test_remembered_butterworth_is_scipys(cache_dir, monkeypatch):
+    """Exact answer: the safety filter's coefficients, remembered on disk so that a cached run
+    need not import scipy.signal, are scipy.signal.butter's to the bit: computed, read back
+    from the file, and computed again from a damaged file."""
+    from scipy import signal
+
+    from vrbi_ros.engine import safety
+
+    monkeypatch.setattr(setup_cache, "_remembered", {})
+    ref = signal.butter(2, 20.0, fs=1 / 0.005, output="sos")
+    np.testing.assert_array_equal(safety.butterworth_sos(2, 20.0, 0.005), ref)
+    (path,) = (cache_dir.parent / "small").glob("butterworth_sos-*.json")
+    setup_cache._remembered.clear()
+    np.testing.assert_array_equal(safety.butterworth_sos(2, 20.0, 0.005), ref)
+    path.write_text("{broken")
+    setup_cache._remembered.clear()
+    np.testing.assert_array_equal(safety.butterworth_sos(2, 20.0, 0.005), ref)
+    for args in ((4, 33.3, 0.001), (1, 5.0, 0.0025)):
+        np.testing.assert_array_equal(safety.butterworth_sos(*args),
+                                      signal.butter(args[0], args[1], fs=1 / args[2], output="sos"))

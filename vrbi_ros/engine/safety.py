@@ -143,6 +143,20 @@ def _checked_forces(V, H) -> tuple[np.ndarray, np.ndarray]:
     return V, H
 
 
+def butterworth_sos(order: int, cutoff_hz: float, dt: float) -> np.ndarray:
+    """``scipy.signal.butter(order, cutoff_hz, fs=1 / dt, output="sos")``, the very numbers,
+    remembered in the set-up cache (:func:`vrbi_ros.engine.studies.setup_cache.remembered`,
+    keyed by the arguments and scipy's version): importing scipy.signal takes longer than a
+    cached run's whole set-up."""
+    from .studies.setup_cache import remembered
+
+    def compute():
+        from scipy import signal
+        return signal.butter(order, cutoff_hz, fs=1.0 / dt, output="sos")
+
+    return remembered("butterworth_sos", [int(order), repr(float(cutoff_hz)), repr(float(dt))], compute)
+
+
 class ContactForceFilter:
     """Causal low-pass filter of the wheel forces before the safety indices are evaluated.
 
@@ -166,14 +180,12 @@ class ContactForceFilter:
     """
 
     def __init__(self, dt: float, cutoff_hz: float, V0, H0, order: int = 2):
-        from scipy import signal
-
         self.enabled = cutoff_hz > 0
         self.V0, self.H0 = np.asarray(V0, dtype=float), np.asarray(H0, dtype=float)
         if self.enabled:
             if not cutoff_hz < 0.5 / dt:
                 raise ValueError(f"filter cutoff {cutoff_hz} Hz must be below the Nyquist frequency {0.5 / dt:g} Hz")
-            self.sos = signal.butter(order, cutoff_hz, fs=1.0 / dt, output="sos")
+            self.sos = butterworth_sos(order, cutoff_hz, dt)
             zshape = (self.sos.shape[0], 2) + self.V0.shape
             self._zv, self._zh = np.zeros(zshape), np.zeros(zshape)
 

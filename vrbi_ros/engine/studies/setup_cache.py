@@ -38,6 +38,10 @@ Bounded: after each write, the oldest entries (by last use: a hit touches its fi
 removed until the ``setup`` directory holds at most ``VRBI_CACHE_MAX_MB`` megabytes (default
 1024, about 15 entries of the default mesh); the entry just written is kept.
 
+Beside the entries, ``small/`` holds a few small arrays computed with libraries that take long
+to import (:func:`remembered`: the safety filter's Butterworth coefficients, so that a cached
+run need not import scipy.signal), a few hundred bytes each.
+
 Environment: ``VRBI_CACHE_DIR`` (the cache directory; default ``$XDG_CACHE_HOME/vrbi_ros`` or
 ``~/.cache/vrbi_ros``), ``VRBI_NO_CACHE`` (set and not ``0``: no disk cache, as
 ``vrbi simulate --no-cache``), ``VRBI_CACHE_MAX_MB``.
@@ -453,6 +457,41 @@ def _write_npz(path: Path, manifest: dict, arrays: dict) -> None:
     text = np.frombuffer(json.dumps(manifest).encode(), dtype=np.uint8)
     with atomic_path(path) as tmp:
         np.savez(tmp, manifest=text, **arrays)
+
+
+def remembered(name: str, arguments: list, compute) -> np.ndarray:
+    """A small float array ``compute()`` of JSON-able ``arguments``, remembered in this process
+    and in the cache directory (``small/<name>-<key>.json``, the numbers as ``repr``: exact), keyed
+    by ``name``, the arguments, :data:`CACHE_FORMAT` and the library versions.  The disk is used
+    only when the cache is on (:func:`enabled`); a missing or unreadable file is computed again."""
+    key = hashlib.sha256(json.dumps([CACHE_FORMAT, name, arguments, _libraries()], default=repr).encode()).hexdigest()
+    if key in _remembered:
+        return _remembered[key].copy()
+    path = cache_dir() / "small" / f"{name}-{key[:32]}.json"
+    value = None
+    if enabled():
+        try:
+            data = json.loads(path.read_text())
+            if data.get("key") == key:
+                value = np.array([float(x) for x in data["values"]], dtype=float).reshape(data["shape"])
+        except (OSError, ValueError, KeyError, TypeError):
+            value = None
+    if value is None:
+        value = np.asarray(compute(), dtype=float)
+        if enabled():
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                with atomic_path(path) as tmp:
+                    tmp.write_text(json.dumps({"key": key, "name": name, "arguments": arguments,
+                                               "shape": list(value.shape),
+                                               "values": [repr(float(x)) for x in value.ravel()]}))
+            except OSError:
+                pass
+    _remembered[key] = value
+    return value.copy()
+
+
+_remembered: dict = {}
 
 
 def load_or_build(key: str, cfg, build, *, cache: SetupCache | None = None) -> tuple[SetupEntry, str]:
