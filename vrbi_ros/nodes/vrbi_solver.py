@@ -86,7 +86,8 @@ class VrbiSolver(Node):
         self.create_subscription(GroundMotion, GROUND_MOTION, self._on_ground_motion, STREAM_QOS)
         self._timer = self.create_timer(period, self._publish_diagnostics)
         self.get_logger().info(f"ready: {self.sim.scenario.name}, {self.sim.scenario.cars} car(s), "
-                               f"{self.n_steps} steps of {self.dt} s, excitation {self.sim.excitation.label()}")
+                               f"{self.n_steps} steps of {self.dt} s, excitation {self.sim.excitation.label()}; "
+                               f"set-up {self.sim.setup_s:.2f} s (cache {self.sim.cache_status})")
 
     # ------------------------------------------------------------------ callbacks
     @property
@@ -197,6 +198,8 @@ class VrbiSolver(Node):
         log = self.get_logger().info if reason == "completed" else self.get_logger().warning
         ignored = self.runs.describe()
         log(f"stepped {n} samples ({self._step_wall:.1f} s in the engine): {reason}" + (f"; {ignored}" if ignored else ""))
+        if reason == "completed":
+            self.sim.save_setup()                # the windows this run made, for the next run (after the streams end)
 
     def _publish_diagnostics(self) -> None:
         n = self.checker.count
@@ -209,6 +212,7 @@ class VrbiSolver(Node):
         status = diagnostic_status(f"vrbi: {self.NODE_NAME}", level, message, self.run_id, {
             "samples_stepped": n, "samples_total": self.n_steps + 1, "simulated_time_s": self._last_time,
             "engine_wall_time_s": self._step_wall, "dt_s": self.dt,
+            "setup_s": self.sim.setup_s, "setup_cache": self.sim.cache_status,
             "excitation": self.sim.excitation.label(), "foreign_messages": self.runs.ignored})
         self._diag_pub.publish(DiagnosticArray(header=_header(self._last_time), status=[status]))
 
