@@ -10,12 +10,17 @@ Two measurements, each repeated (medians, with min and max):
    --pga 80 --json --quiet`` process as a user types it, and its summary's ``wall_time_s``,
    ``setup_s`` and ``stepping_s``: cache off (``--no-cache``), miss (empty cache directory)
    and hit, in turns, so that all three see the same load.
+3. ``--imports``: the ``vrbi simulate`` process up to its engine's imports (``python -X
+   importtime``): its time, the heavy modules it imports and the cumulative time of its
+   top-level imports.
 
-Also the import time of the ``vrbi`` command (``python -X importtime``, summed per top-level
-package).  Sets no thread variables (the command sets its own).  Uses a temporary cache
+Sets no thread variables (the command sets its own).  Uses a temporary cache
 directory (``VRBI_CACHE_DIR``), never the user's.
 
-    .venv/bin/python benchmarks/bench_setup.py [--repeats 5] [--stages] [--process] [--imports]
+    .venv/bin/python benchmarks/bench_setup.py [--repeats 5] [--stages] [--process] [--imports] [--compare OLD]
+
+``--compare OLD`` measures the checkout OLD too (e.g. ``git archive <commit> | tar -x -C OLD``),
+in turns with this one, and gives the paired process-time ratios.
 """
 
 from __future__ import annotations
@@ -100,91 +105,119 @@ def _stage_child(mode: str, cache_dir: str) -> dict:
             "cache": getattr(sim, "cache_status", None), "stages": totals}
 
 
-def stages(repeats: int) -> dict:
-    out = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "VRBI_CACHE_DIR": tmp, "PYTHONPATH": str(ROOT)}
-        modes = ["off", "miss", "hit"]
-        if not (ROOT / "vrbi_ros/engine/studies/setup_cache.py").exists():      # code before the disk cache
-            modes = ["legacy"]
-        runs = {m: [] for m in modes}
-        for _ in range(repeats):
-            for m in modes:
-                if m == "miss":
-                    for p in Path(tmp).rglob("*"):
-                        if p.is_file():
-                            p.unlink()
-                code = (f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import bench_setup; "
-                        f"print(json.dumps(bench_setup._stage_child({m!r}, {tmp!r})))")
-                r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, cwd=str(ROOT))
-                runs[m].append(json.loads(r.stdout.strip().splitlines()[-1]))
-        for m, rs in runs.items():
-            keys = sorted({k for r in rs for k in r["stages"]}, key=list(STAGES).index)
-            out[m] = {"setup_s": _stats([r["setup_s"] for r in rs]),
-                      "first_step_s": _stats([r["first_step_s"] for r in rs]),
-                      "imports_s": _stats([r["imports_s"] for r in rs]),
-                      "cache": [r["cache"] for r in rs],
-                      "stages": {k: _stats([r["stages"].get(k, 0.0) for r in rs]) for k in keys}}
+def _modes(roots: dict) -> list[tuple[str, Path, str]]:
+    """(label, checkout, mode) of every measurement of a repeat: a checkout without the disk
+    cache once ("legacy"), one with it off, missed and hit."""
+    out = []
+    for label, root in roots.items():
+        if (root / "vrbi_ros/engine/studies/setup_cache.py").exists():
+            out += [(f"{label}:{m}", root, m) for m in ("off", "miss", "hit")]
+        else:
+            out.append((f"{label}:legacy", root, "legacy"))
     return out
 
 
-def process(repeats: int) -> dict:
-    """Whole ``vrbi simulate`` processes: off / miss / hit in turns."""
-    legacy = not (ROOT / "vrbi_ros/engine/studies/setup_cache.py").exists()
-    out = {m: [] for m in (("legacy",) if legacy else ("off", "miss", "hit"))}
+def _clear(tmp: str) -> None:
+    for p in Path(tmp).rglob("*"):
+        if p.is_file():
+            p.unlink()
+
+
+def stages(repeats: int, roots: dict) -> dict:
+    runs = {}
     with tempfile.TemporaryDirectory() as tmp:
-        env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                                                                  "MKL_NUM_THREADS")}
-        env.update(VRBI_CACHE_DIR=tmp, PYTHONPATH=str(ROOT))
         for _ in range(repeats):
-            for m in out:
+            for label, root, m in _modes(roots):
                 if m == "miss":
-                    for p in Path(tmp).rglob("*"):
-                        if p.is_file():
-                            p.unlink()
+                    _clear(tmp)
+                env = {**os.environ, "VRBI_CACHE_DIR": tmp, "PYTHONPATH": str(root)}
+                code = (f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import bench_setup; "
+                        f"print(json.dumps(bench_setup._stage_child({m!r}, {tmp!r})))")
+                r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                                   cwd=str(root))
+                runs.setdefault(label, []).append(json.loads(r.stdout.strip().splitlines()[-1]))
+    out = {}
+    for m, rs in runs.items():
+        keys = sorted({k for r in rs for k in r["stages"]}, key=list(STAGES).index)
+        out[m] = {"setup_s": _stats([r["setup_s"] for r in rs]),
+                  "first_step_s": _stats([r["first_step_s"] for r in rs]),
+                  "imports_s": _stats([r["imports_s"] for r in rs]),
+                  "cache": [r["cache"] for r in rs],
+                  "stages": {k: _stats([r["stages"].get(k, 0.0) for r in rs]) for k in keys}}
+    return out
+
+
+def process(repeats: int, roots: dict) -> dict:
+    """Whole ``vrbi simulate`` processes, every code version and cache mode in turns."""
+    runs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env0 = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                                                   "MKL_NUM_THREADS", "VRBI_NO_CACHE")}
+        for _ in range(repeats):
+            for label, root, m in _modes(roots):
+                if m == "miss":
+                    _clear(tmp)
+                env = {**env0, "VRBI_CACHE_DIR": tmp, "PYTHONPATH": str(root)}
                 cmd = [sys.executable, "-m", "vrbi_ros.cli.main", *COMMAND] + (["--no-cache"] if m == "off" else [])
                 t0 = time.perf_counter()
-                r = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd=str(ROOT))
+                r = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd=str(root))
                 wall = time.perf_counter() - t0
                 s = json.loads(r.stdout)
-                out[m].append({"process_s": wall, **{k: s.get(k) for k in ("wall_time_s", "setup_s", "stepping_s",
-                                                                           "simulated_time_s", "cache", "max_yq")}})
-    return {m: {"process_s": _stats([r["process_s"] for r in rs]),
-                "wall_time_s": _stats([r["wall_time_s"] for r in rs]),
-                "setup_s": _stats([r["setup_s"] for r in rs if r["setup_s"] is not None]),
-                "stepping_s": _stats([r["stepping_s"] for r in rs if r["stepping_s"] is not None]),
-                "real_time_factor": _stats([r["simulated_time_s"] / r["wall_time_s"] for r in rs]),
-                "real_time_factor_of_process": _stats([r["simulated_time_s"] / r["process_s"] for r in rs]),
-                "cache": sorted({str(r["cache"]) for r in rs}),
-                "max_yq": sorted({r["max_yq"] for r in rs})} for m, rs in out.items()}
+                runs.setdefault(label, []).append(
+                    {"process_s": wall, **{k: s.get(k) for k in ("wall_time_s", "setup_s", "stepping_s", "post_s",
+                                                                  "simulated_time_s", "cache", "max_yq")}})
+    out = {m: {"process_s": _stats([r["process_s"] for r in rs]),
+               "wall_time_s": _stats([r["wall_time_s"] for r in rs]),
+               "setup_s": _stats([r["setup_s"] for r in rs if r["setup_s"] is not None]),
+               "stepping_s": _stats([r["stepping_s"] for r in rs if r["stepping_s"] is not None]),
+               "post_s": _stats([r["post_s"] for r in rs if r["post_s"] is not None]),
+               "real_time_factor": _stats([r["simulated_time_s"] / r["wall_time_s"] for r in rs]),
+               "real_time_factor_of_process": _stats([r["simulated_time_s"] / r["process_s"] for r in rs]),
+               "cache": sorted({str(r["cache"]) for r in rs}),
+               "max_yq": sorted({r["max_yq"] for r in rs})} for m, rs in runs.items()}
+    labels = list(runs)
+    if len(labels) > 1:                                  # paired ratios, repeat by repeat, against the first
+        ref = runs[labels[0]]
+        out["ratios_to_" + labels[0]] = {m: {q: _stats([r[q] / a[q] for r, a in zip(runs[m], ref)])
+                                             for q in ("process_s",)} for m in labels[1:]}
+    return out
 
 
-def imports(repeats: int, argv=None) -> dict:
-    """``python -X importtime -m vrbi_ros.cli.main simulate --help``-like start: the modules
-    the ``vrbi simulate`` process imports before its first step (cumulative us per top package)."""
+def imports(repeats: int, roots: dict) -> dict:
+    """The ``vrbi simulate`` process's imports up to its first step (``-X importtime``): the
+    process time of ``build_parser(); parse_args(); import ...simulate`` and the cumulative
+    time of its top-level imports, per code version, in turns."""
     code = ("import sys; from vrbi_ros.cli.main import build_parser; p = build_parser(); "
-            "a = p.parse_args(sys.argv[1:]); import vrbi_ros.engine.studies.simulate")
-    runs = []
+            "a = p.parse_args(sys.argv[1:]); import vrbi_ros.engine.studies.simulate; "
+            "from vrbi_ros.engine.studies.scenario import load_scenario; "
+            "s = load_scenario('moving_train'); import vrbi_ros.engine.coupling.stepper")
+    runs = {}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-X", "importtime", "-c", code, *COMMAND],
-                           env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, check=True, cwd=str(ROOT))
-        wall = time.perf_counter() - t0
-        top = {}
-        for line in r.stderr.splitlines():
-            if not line.startswith("import time:") or "cumulative" in line:
-                continue
-            _, self_us, cum_us, name = (x.strip() for x in line.split("|"))
-            if not name.startswith(" ") or name.startswith("  "):
-                pass
-            indent = len(name) - len(name.lstrip())
-            if indent == 1:                                   # a top-level import of the script
-                top[name.strip()] = int(cum_us) / 1e6
-        runs.append({"process_s": wall, "top": top})
-    names = sorted({k for r in runs for k in r["top"]})
-    tops = {k: statistics.median([r["top"].get(k, 0.0) for r in runs]) for k in names}
-    return {"process_s": _stats([r["process_s"] for r in runs]),
-            "top_level_cumulative_s": dict(sorted(tops.items(), key=lambda kv: -kv[1])[:15])}
+        for label, root in roots.items():
+            t0 = time.perf_counter()
+            r = subprocess.run([sys.executable, "-X", "importtime", "-c", code, *COMMAND],
+                               env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True,
+                               check=True, cwd=str(root))
+            wall = time.perf_counter() - t0
+            top = {}
+            for line in r.stderr.splitlines():
+                if not line.startswith("import time:") or "cumulative" in line:
+                    continue
+                _, cum_us, name = line[len("import time:"):].split("|")
+                if len(name) - len(name.lstrip()) == 1:          # a top-level import of the script
+                    top[name.strip()] = top.get(name.strip(), 0.0) + int(cum_us) / 1e6
+            heavy = sorted(n.strip() for n in (ln.split("|")[-1] for ln in r.stderr.splitlines()
+                                                if ln.startswith("import time:"))
+                           if n.strip() in ("scipy.signal", "scipy.stats", "scipy.interpolate", "scipy.integrate",
+                                            "scipy.optimize", "numba", "xarray", "matplotlib", "obspy", "rerun"))
+            runs.setdefault(label, []).append({"process_s": wall, "top": top, "heavy": heavy})
+    out = {}
+    for label, rs in runs.items():
+        names = sorted({k for r in rs for k in r["top"]})
+        tops = {k: statistics.median([r["top"].get(k, 0.0) for r in rs]) for k in names}
+        out[label] = {"process_s": _stats([r["process_s"] for r in rs]), "heavy_modules": rs[0]["heavy"],
+                      "top_level_cumulative_s": dict(sorted(tops.items(), key=lambda kv: -kv[1])[:10])}
+    return out
 
 
 def _stats(v):
@@ -199,32 +232,40 @@ def main() -> int:
     ap.add_argument("--stages", action="store_true")
     ap.add_argument("--process", action="store_true")
     ap.add_argument("--imports", action="store_true")
-    ap.add_argument("--root", help="the checkout whose code is measured (default: this one; e.g. an older commit "
-                                   "extracted with git archive)")
+    ap.add_argument("--root", help="the checkout whose code is measured (default: this one)")
+    ap.add_argument("--compare", metavar="DIR", help="also measure this checkout (e.g. an older commit extracted "
+                                                     "with git archive), in turns with the other, as 'before'")
     args = ap.parse_args()
+    roots = {"this": ROOT}
     if args.root:
-        global ROOT
-        ROOT = Path(args.root).resolve()
+        roots = {"this": Path(args.root).resolve()}
+    if args.compare:
+        roots = {"before": Path(args.compare).resolve(), **roots}
     if not (args.stages or args.process or args.imports):
         args.stages = args.process = args.imports = True
-    report = {"date": time.strftime("%Y-%m-%d %H:%M"), "nproc": os.cpu_count(),
+    report = {"date": time.strftime("%Y-%m-%d %H:%M"), "nproc": os.cpu_count(), "roots": {k: str(v) for k, v in roots.items()},
               "load_start": os.getloadavg()[0]}
     if args.imports:
-        report["imports"] = imports(args.repeats)
-        print("imports:", json.dumps(report["imports"], indent=1))
+        report["imports"] = imports(args.repeats, roots)
+        for m, s in report["imports"].items():
+            print(f"imports {m}: {s['process_s']['median']:.2f} s; heavy: {', '.join(s['heavy_modules'])}")
     if args.stages:
-        report["stages"] = stages(args.repeats)
+        report["stages"] = stages(args.repeats, roots)
         for m, s in report["stages"].items():
             print(f"{m}: setup {s['setup_s']['median']:.3f} s (first step {s['first_step_s']['median']:.3f} s, "
                   f"engine imports {s['imports_s']['median']:.3f} s)")
             for k, v in s["stages"].items():
                 print(f"    {k:<30} {v['median']:.3f} s  ({v['min']:.3f}-{v['max']:.3f})")
     if args.process:
-        report["process"] = process(args.repeats)
+        report["process"] = process(args.repeats, roots)
         for m, s in report["process"].items():
+            if m.startswith("ratios"):
+                print(m, json.dumps(s))
+                continue
             print(f"{m}: process {s['process_s']['median']:.2f} s, wall_time_s {s['wall_time_s']['median']:.2f} s"
                   + (f", setup {s['setup_s']['median']:.2f} s, stepping {s['stepping_s']['median']:.2f} s"
-                     if s["setup_s"] else "") + f", {s['real_time_factor']['median']:.2f} x real time")
+                     if s["setup_s"] else "") + f", {s['real_time_factor']['median']:.2f} x real time "
+                  f"({s['real_time_factor_of_process']['median']:.2f} x counting the process)")
     report["load_end"] = os.getloadavg()[0]
     print(json.dumps(report))
     return 0

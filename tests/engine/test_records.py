@@ -365,3 +365,18 @@ def test_broken_seismic_file_is_named(tmp_path):
     path.write_bytes(b"\0\1\2 not a seed file" * 10)
     with pytest.raises(RecordError, match="broken.mseed: ObsPy cannot read it"):
         load_record(path, units="g")
+
+
+def test_one_pass_reading_gives_the_line_by_line_numbers(monkeypatch):
+    """Exact answer: every bundled record read in one vectorised pass (the default) equals the
+    line-by-line reading (which names a wrong line), to the bit, time step included."""
+    from vrbi_ros.engine import records as rec
+
+    fast = {name: rec.load_record(name) for name in rec.registry()}
+    monkeypatch.setattr(rec, "_table_fast", lambda *a: None)
+    monkeypatch.setattr(rec, "_at2_values_fast", lambda *a: None)
+    for name, r in fast.items():
+        slow = rec.load_record(name)
+        assert slow.dt == r.dt and set(slow.components) == set(r.components), name
+        for c in r.components:
+            np.testing.assert_array_equal(slow.components[c], r.components[c], err_msg=f"{name} {c}")

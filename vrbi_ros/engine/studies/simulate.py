@@ -141,6 +141,18 @@ class Simulation:
         False: only check the scenario and its members, place the train and time the run
         (``n_steps``, ``t_end``, ``track_a_extent_m``), without assembling anything; such a
         Simulation cannot step (the safety maps plan with it).
+    disk_cache : bool, optional
+        Read the structural set-up (system, track line, structure inverse) from the disk
+        cache of :mod:`.setup_cache`, or compute it and write it there; None (default): unless
+        ``VRBI_NO_CACHE`` is set.  The numbers are the same either way, to the bit.
+
+    Attributes (timing)
+    -------------------
+    setup_s : float
+        [s] the construction's wall time (record, system, inverse, stepper at equilibrium).
+    cache_status : str
+        How the structural set-up was got: ``"memory"`` (``cache``), ``"hit"`` / ``"miss"``
+        (the disk cache) or ``"off"``.
     """
 
     def __init__(self, scenario: ScenarioConfig, *, columns: str = "single", track_a: tuple | None = None,
