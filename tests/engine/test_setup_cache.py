@@ -74,11 +74,15 @@ def test_cached_run_is_bit_identical(cache_dir):
 
 
 def test_windows_made_by_a_run_are_added_to_the_entry(cache_dir):
-    """The windows of the Woodbury correction a run makes are written to its entry after the
-    run; the next run loads them (and makes none) and gives the same numbers."""
+    """The windows of the Woodbury correction a run makes (9 for one car over 6 s, more than
+    the 8 a structure part keeps) are written to its entry after the run; the next run loads
+    them all (and makes none) and gives the same numbers."""
     from vrbi_ros.engine.coupling import stepper
 
-    _, first = _run(duration_s=1.2)
+    assert stepper.WINDOWS_KEPT == 8
+    _, first = _run(cars=1, duration_s=6.0)
+    (path,) = cache_dir.glob("*.windows.npz")
+    assert len(json.loads(bytes(np.load(path)["manifest"]).decode())["windows"]) == 9
     made = []
     original = stepper.Window.__init__
 
@@ -88,7 +92,7 @@ def test_windows_made_by_a_run_are_added_to_the_entry(cache_dir):
 
     stepper.Window.__init__ = counting
     try:
-        sim, again = _run(duration_s=1.2)
+        sim, again = _run(cars=1, duration_s=6.0)
     finally:
         stepper.Window.__init__ = original
     assert sim.cache_status == "hit" and made == []

@@ -439,9 +439,35 @@ def _replace_ref(tree, ref: str, new):
     return tree
 
 
+class _RecordingWindows(OrderedDict):
+    """A structure part's windows (most recently used last, as the part keeps them) that also
+    remembers every window put in (``made``), those the part has let go since included: a run
+    makes more windows than a part keeps, and the next run on the mesh needs them all."""
+
+    def __init__(self, *args):
+        self.made = {}
+        super().__init__(*args)                           # (through __setitem__: made holds them too)
+
+    def __setitem__(self, key, value):
+        super().__setitem__(key, value)
+        self.made[key] = value
+
+
+def record_windows(inverse) -> None:
+    """Make every structure part of ``inverse`` remember the windows it makes (for
+    :meth:`SetupCache.update`)."""
+    for part in inverse._parts.values():
+        if not isinstance(part._windows, _RecordingWindows):
+            part._windows = _RecordingWindows(part._windows)
+
+
 def _windows_of(inverse) -> dict:
-    """{(part components, window rows): window} of every structure part of ``inverse``."""
-    return {(comps, wk): w for comps, part in inverse._parts.items() for wk, w in part._windows.items()}
+    """{(part components, window rows): window} of every structure part of ``inverse`` (and
+    the windows they made and let go, :func:`record_windows`)."""
+    out = {}
+    for comps, part in inverse._parts.items():
+        out.update({(comps, wk): w for wk, w in getattr(part._windows, "made", part._windows).items()})
+    return out
 
 
 def _read_npz(path: Path, key: str) -> tuple[dict, dict]:

@@ -306,6 +306,7 @@ class Simulation:
             entry, status = setup_cache.load_or_build(disk_key, tb_cfg, build, cache=store)
             cache["disk_store"] = store
             cache["disk"] = self._disk_entry = (store, disk_key, entry)
+            setup_cache.record_windows(entry.inverse)     # the windows the runs make, for the entry
         else:
             entry = build()
             cache.pop("disk", None)
