@@ -192,7 +192,8 @@ def test_other_vehicle_hits_the_same_entry(cache_dir):
 
 
 def test_no_cache_switches(cache_dir, monkeypatch, capsys):
-    """VRBI_NO_CACHE=1 and ``vrbi simulate --no-cache`` write nothing; the JSON summary says
+    """VRBI_NO_CACHE=1 and ``vrbi simulate --no-cache`` write nothing (not even the filter's
+    coefficients); the JSON summary says
     ``"cache": "off"``; without them the command writes the entry and reports a miss, then a hit."""
     from vrbi_ros.cli.main import main
 
@@ -202,7 +203,7 @@ def test_no_cache_switches(cache_dir, monkeypatch, capsys):
     monkeypatch.delenv("VRBI_NO_CACHE")
     assert main(argv + ["--no-cache"]) == 0
     s = json.loads(capsys.readouterr().out)
-    assert s["cache"] == "off" and not cache_dir.exists()
+    assert s["cache"] == "off" and not cache_dir.parent.exists()       # nothing written, small/ neither
     assert main(argv) == 0 and json.loads(capsys.readouterr().out)["cache"] == "miss"
     assert main(argv) == 0
     s = json.loads(capsys.readouterr().out)

@@ -143,18 +143,18 @@ def _checked_forces(V, H) -> tuple[np.ndarray, np.ndarray]:
     return V, H
 
 
-def butterworth_sos(order: int, cutoff_hz: float, dt: float) -> np.ndarray:
+def butterworth_sos(order: int, cutoff_hz: float, dt: float, *, disk: bool | None = None) -> np.ndarray:
     """``scipy.signal.butter(order, cutoff_hz, fs=1 / dt, output="sos")``, the very numbers,
     remembered in the set-up cache (:func:`vrbi_ros.engine.studies.setup_cache.remembered`,
     keyed by the arguments and scipy's version): importing scipy.signal takes longer than a
-    cached run's whole set-up."""
+    cached run's whole set-up.  ``disk``: use the cache directory (None: unless VRBI_NO_CACHE is set)."""
     from .studies.setup_cache import remembered
 
     def compute():
         from scipy import signal
         return signal.butter(order, cutoff_hz, fs=1.0 / dt, output="sos")
 
-    return remembered("butterworth_sos", [int(order), repr(float(cutoff_hz)), repr(float(dt))], compute)
+    return remembered("butterworth_sos", [int(order), repr(float(cutoff_hz)), repr(float(dt))], compute, disk=disk)
 
 
 class ContactForceFilter:
@@ -179,13 +179,13 @@ class ContactForceFilter:
         Forces at the start [N].
     """
 
-    def __init__(self, dt: float, cutoff_hz: float, V0, H0, order: int = 2):
+    def __init__(self, dt: float, cutoff_hz: float, V0, H0, order: int = 2, *, disk_cache: bool | None = None):
         self.enabled = cutoff_hz > 0
         self.V0, self.H0 = np.asarray(V0, dtype=float), np.asarray(H0, dtype=float)
         if self.enabled:
             if not cutoff_hz < 0.5 / dt:
                 raise ValueError(f"filter cutoff {cutoff_hz} Hz must be below the Nyquist frequency {0.5 / dt:g} Hz")
-            self.sos = butterworth_sos(order, cutoff_hz, dt)
+            self.sos = butterworth_sos(order, cutoff_hz, dt, disk=disk_cache)
             zshape = (self.sos.shape[0], 2) + self.V0.shape
             self._zv, self._zh = np.zeros(zshape), np.zeros(zshape)
 

@@ -485,17 +485,19 @@ def _write_npz(path: Path, manifest: dict, arrays: dict) -> None:
         np.savez(tmp, manifest=text, **arrays)
 
 
-def remembered(name: str, arguments: list, compute) -> np.ndarray:
+def remembered(name: str, arguments: list, compute, *, disk: bool | None = None) -> np.ndarray:
     """A small float array ``compute()`` of JSON-able ``arguments``, remembered in this process
     and in the cache directory (``small/<name>-<key>.json``, the numbers as ``repr``: exact), keyed
     by ``name``, the arguments, :data:`CACHE_FORMAT` and the library versions.  The disk is used
-    only when the cache is on (:func:`enabled`); a missing or unreadable file is computed again."""
+    only when the cache is on (:func:`enabled` of ``disk``); a missing or unreadable file is
+    computed again."""
     key = hashlib.sha256(json.dumps([CACHE_FORMAT, name, arguments, _libraries()], default=repr).encode()).hexdigest()
     if key in _remembered:
         return _remembered[key].copy()
     path = cache_dir() / "small" / f"{name}-{key[:32]}.json"
     value = None
-    if enabled():
+    disk = enabled(disk)
+    if disk:
         try:
             data = json.loads(path.read_text())
             if data.get("key") == key:
@@ -504,7 +506,7 @@ def remembered(name: str, arguments: list, compute) -> np.ndarray:
             value = None
     if value is None:
         value = np.asarray(compute(), dtype=float)
-        if enabled():
+        if disk:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 with atomic_path(path) as tmp:

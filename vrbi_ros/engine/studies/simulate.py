@@ -262,7 +262,7 @@ class Simulation:
         self.stepper = CoupledStepper(self.system, line, VehicleModel.from_car(self.car), centres, self.speed,
                                       self.dt, gravity=gravity, t_end=self.t_end, inverse=cache["inverse"])
         V0, H0 = self.contact_forces()
-        self.force_filter = safety.ContactForceFilter(self.dt, sc.yq_filter_hz, V0[0], H0[0])
+        self.force_filter = safety.ContactForceFilter(self.dt, sc.yq_filter_hz, V0[0], H0[0], disk_cache=disk_cache)
         self._on_span = np.array([on for _, _, on in self.system.ballast_nodes], dtype=bool)
         self._region_masks = [self.system.ballast_region == r for r in REGIONS]
         self.step_index = 0
