@@ -36,7 +36,8 @@ in memory that a caller may have changed (``Simulation._structure``).
 
 Bounded: after each write, the oldest entries (by last use: a hit touches its files) are
 removed until the ``setup`` directory holds at most ``VRBI_CACHE_MAX_MB`` megabytes (default
-1024, about 15 entries of the default mesh); the entry just written is kept.
+1024, a dozen entries of the default moving train's mesh: 57 MB of blocks, 15 MB of the
+rest, 9 MB of windows); the entry just written is kept.
 
 Beside the entries, ``small/`` holds a few small arrays computed with libraries that take long
 to import (:func:`remembered`: the safety filter's Butterworth coefficients, so that a cached
