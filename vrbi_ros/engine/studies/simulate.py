@@ -314,9 +314,10 @@ class Simulation:
         return status
 
     def save_setup(self) -> bool:
-        """Add the windows of the Woodbury correction this run made (and any structure part)
-        to its disk-cache entry, for the next run on the same mesh (:meth:`run` does it at its
-        end).  True if the entry was rewritten."""
+        """Add the windows of the Woodbury correction this run made to its disk-cache entry, for
+        the next run on the same mesh (:meth:`run` and :meth:`run_superposition` do it at their
+        end; a caller that steps itself may call it).  True if the entry's windows file was
+        rewritten."""
         if self._disk_entry is None:
             return False
         store, key, entry = self._disk_entry
