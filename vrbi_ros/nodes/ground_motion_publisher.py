@@ -14,7 +14,9 @@ this run's answers count: another run's solver or sinks on the same domain are i
 counted, :class:`vrbi_ros.nodes.RunFilter`).
 
 The samples are exactly those the engine's batch run uses: ``Simulation(scenario).motion``
-(record read, processed, scaled and aligned by the engine) in the main fields and, unless the
+(record read, processed, scaled and aligned by the engine; the publisher takes it from
+``Simulation(scenario, build=False)``, which plans the run without assembling the structure or
+its inverse: the same arrays, bit for bit) in the main fields and, unless the
 excitation is uniform, every ground zone's motion (``Simulation.zone_sample``) in the zone
 arrays (empty under a uniform excitation: every zone moves with the main fields).
 
@@ -73,7 +75,10 @@ class GroundMotionPublisher(Node):
         sinks = declare(self, "sinks", "", "sinks whose SinkReport acked_seq also paces the stream, comma-separated "
                         "(e.g. mcap_recorder,rerun_logger); '' = none")
         scenario = scenario_from_parameters(self)
-        self.sim = Simulation(scenario)          # the engine's aligned motion and step count
+        # the engine's aligned motion and step count: planning only (build=False), the samples and
+        # the RunInfo are those of the full Simulation (bit-identical) without assembling the
+        # structure and its inverse (several seconds of CPU the solver needs at the same moment)
+        self.sim = Simulation(scenario, build=False)
         self.n_steps = self.sim.n_steps
         self.dt = self.sim.dt
         self.zoned = not scenario.excitation.is_uniform   # publish the zones' samples too
