@@ -30,8 +30,11 @@ body rides on the deck at its position; every displacement and rotation is multi
 derailment / derailment).
 
 Scalars are buffered and sent as columns (``send_columns``) every ``batch_rows`` messages or
-``max_latency_s`` of wall time, so a live run of hundreds of steps per second stays cheap;
-the 3-D scene is logged every ``scene_interval_s`` of simulated time.
+``max_latency_s`` of wall time (live sinks only: a recording written to a file alone is sent
+in large batches and at the end), so a live run of hundreds of steps per second stays cheap;
+the 3-D scene is drawn every ``scene_interval_s`` of simulated time, its frames buffered and
+sent as columns with the scalars (one ``send_columns`` per scene entity and batch instead of
+one ``log`` per entity and frame; the recording holds the same rows).
 
 :func:`bag_to_rrd` rebuilds the same views from an MCAP bag with no ROS graph running.
 """
@@ -70,6 +73,7 @@ VIEW_TYPES = ("RunInfo", "GroundMotion", "ContactForces", "WheelsetSafety", "Bri
 _XYZ = ["x", "y", "z"]
 _SIDES = ["left", "right"]
 DEFAULT_MAGNIFICATION = 500.0   # [-] 0.3 mm of lateral midspan motion (80 gal) is drawn as 15 cm
+FILE_BATCH_ROWS = 2000          # [-] messages per batch when the recording only goes to a file
 
 
 @dataclass(frozen=True)
@@ -157,6 +161,19 @@ class _Columns:
         self.entity, self.times, self.values = entity, [], []
 
 
+class _SceneFrames:
+    """Buffered 3-D frames (deck, car bodies, wheelsets), sent with send_columns: per frame the
+    time, the deck's segment centres and rolls, and per car its body centre, roll and worst level
+    and its wheelsets' points and levels."""
+
+    __slots__ = ("times", "deck_centers", "deck_roll", "car_centers", "car_roll", "car_level",
+                 "wheel_points", "wheel_level")
+
+    def __init__(self):
+        self.times, self.deck_centers, self.deck_roll = [], [], []
+        self.car_centers, self.car_roll, self.car_level, self.wheel_points, self.wheel_level = [], [], [], [], []
+
+
 class RerunViews:
     """Logs vrbi messages into a Rerun recording as the prepared views (module docstring).
 
@@ -171,20 +188,21 @@ class RerunViews:
         [s] simulated time between two 3-D frames.
     batch_rows : int
         Scalar messages buffered before they are sent as columns.
-    max_latency_s : float
-        [s] wall time after which buffered scalars are sent anyway (live viewing).
+    max_latency_s : float or None
+        [s] wall time after which buffered scalars and frames are sent anyway (live viewing);
+        None: only when ``batch_rows`` are buffered, before a status text and at the end.
     """
 
     def __init__(self, recording: rr.RecordingStream, *, geometry: SceneGeometry = SceneGeometry(),
                  magnification: float = DEFAULT_MAGNIFICATION, scene_interval_s: float = 0.02, batch_rows: int = 200,
-                 max_latency_s: float = 0.25):
+                 max_latency_s: float | None = 0.25):
         _check_options(magnification, scene_interval_s)
         self.rec = recording
         self.geometry = geometry
         self.magnification = float(magnification)
         self.scene_interval_s = float(scene_interval_s)
         self.batch_rows = max(1, int(batch_rows))
-        self.max_latency_s = float(max_latency_s)
+        self.max_latency_s = None if max_latency_s is None else float(max_latency_s)
         self.counts: dict[str, int] = {}          # message type -> messages logged
         self._columns: dict[str, _Columns] = {}
         self._buffered = 0                            # messages whose scalars are buffered
@@ -198,6 +216,7 @@ class RerunViews:
         self._bridge = np.zeros(4)                    # midspan y, z [m], torsion [rad], x [m]
         self._last_scene: float | None = None
         self._scene_time: float | None = None
+        self._frames = _SceneFrames()                 # 3-D frames not sent yet
         self._processes: list[subprocess.Popen] = []
         self.server_uri: str | None = None
         self.closed = False
@@ -250,6 +269,9 @@ class RerunViews:
         except BaseException:
             _stop(processes)
             raise
+        if not (serve or spawn):                  # a file only: nobody watches, send in large batches
+            options.setdefault("batch_rows", FILE_BATCH_ROWS)
+            options.setdefault("max_latency_s", None)
         views = cls(rec, **options)
         views._processes = processes
         views.server_uri = server_uri
@@ -391,7 +413,8 @@ class RerunViews:
 
     def poll(self) -> None:
         """Send buffered scalars if they are older than ``max_latency_s`` (call from a timer)."""
-        if self._oldest is not None and time.monotonic() - self._oldest >= self.max_latency_s:
+        if self._oldest is not None and self.max_latency_s is not None \
+                and time.monotonic() - self._oldest >= self.max_latency_s:
             self._flush_columns()
 
     def close(self, linger_s: float = 0.0) -> None:
@@ -438,7 +461,8 @@ class RerunViews:
         self.counts[type_name] = self.counts.get(type_name, 0) + 1
         self._buffered += 1
         if self._buffered >= self.batch_rows or (
-                self._oldest is not None and time.monotonic() - self._oldest >= self.max_latency_s):
+                self._oldest is not None and self.max_latency_s is not None
+                and time.monotonic() - self._oldest >= self.max_latency_s):
             self._flush_columns()
 
     def _flush_columns(self) -> None:
@@ -451,6 +475,7 @@ class RerunViews:
                 indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(columns.times, dtype=float))],
                 columns=rr.Scalars.columns(scalars=values[:, 0] if values.shape[1] == 1 else values))
             columns.times, columns.values = [], []
+        self._flush_frames()
         self._buffered = 0
         self._oldest = None
 
@@ -469,24 +494,41 @@ class RerunViews:
         self.rec.log("bridge/track", rr.LineStrips3D(
             [[(start, y, 0.0), (0.0, y, 0.0)] for y in y_rails] + [[(g.span_m, y, 0.0), (end, y, 0.0)] for y in y_rails],
             colors=[(90, 90, 90)], radii=[0.05]), static=True)
-        self.rec.set_time(TIMELINE, duration=0.0)      # the deck at rest until the first frame
-        self._log_deck()
+        self.rec.set_time(TIMELINE, duration=0.0)
+        self._log_deck()                               # the deck at rest until the first frame
 
     def _deck_offsets(self, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Magnified lateral [m], vertical [m] offsets and roll [rad] of the deck at ``x``."""
         shape = self.geometry.deck_shape(x) * self.magnification
         return shape * self._bridge[0], shape * self._bridge[1], shape * self._bridge[2]
 
-    def _log_deck(self) -> None:
+    def _deck_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Segment centres (S, 3) and rolls (S,) [rad] of the deck as it is now."""
         g = self.geometry
         length = g.span_m / g.deck_segments
         x = (np.arange(g.deck_segments) + 0.5) * length
         dy, dz, roll = self._deck_offsets(x)
-        self.rec.log("bridge/deck", rr.Boxes3D(
-            centers=np.column_stack([x, dy, dz - g.deck_depth_m / 2]),
-            half_sizes=[(length / 2, g.deck_width_m / 2, g.deck_depth_m / 2)] * g.deck_segments,
-            rotation_axis_angles=[rr.RotationAxisAngle(axis=(1.0, 0.0, 0.0), radians=float(r)) for r in roll],
-            colors=[(185, 185, 195)] * g.deck_segments, fill_mode=rr.components.FillMode.Solid))
+        return np.column_stack([x, dy, dz - g.deck_depth_m / 2]), roll
+
+    def _deck_half_sizes(self) -> list:
+        g = self.geometry
+        return [(g.span_m / g.deck_segments / 2, g.deck_width_m / 2, g.deck_depth_m / 2)] * g.deck_segments
+
+    def _log_deck(self) -> None:
+        """The deck at rest at t = 0, until the first frame; sent as columns like the frames, so that
+        the chunks keep their time order."""
+        centers, roll = self._deck_frame()
+        self._send_deck([0.0], [centers], [roll])
+
+    def _send_deck(self, times, centers, rolls) -> None:
+        g = self.geometry
+        n = len(times)
+        self.rec.send_columns("bridge/deck", indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times, dtype=float))],
+                              columns=[
+            *rr.Boxes3D.columns(centers=np.concatenate(centers), half_sizes=self._deck_half_sizes() * n,
+                                rotation_axis_angles=_roll_rotations(np.concatenate(rolls)),
+                                colors=[(185, 185, 195)] * (g.deck_segments * n)).partition([g.deck_segments] * n),
+            *rr.Boxes3D.columns(fill_mode=[rr.components.FillMode.Solid] * n)])
 
     def _maybe_scene(self, t: float) -> None:
         self._scene_time = t
@@ -494,33 +536,61 @@ class RerunViews:
             self._log_scene(t)
 
     def _log_scene(self, t: float) -> None:
+        """Buffer the 3-D frame at ``t`` (sent with the scalars, :meth:`_flush_frames`)."""
         self._last_scene = t
         if self._positions is None or self._levels is None or not self._cars:
             return
         g = self.geometry
-        self.rec.set_time(TIMELINE, duration=t)
-        self._log_deck()
-        per_car = self._per_car
-        positions = self._positions.reshape(self._cars, per_car)
-        levels = self._levels.reshape(self._cars, per_car)
-        for car in range(self._cars):
-            xs = positions[car]
-            head = float(np.max(xs)) + g.car_front_overhang_m
-            x_c = head - g.car_length_m / 2
-            dy, dz, roll = (float(v) for v in self._deck_offsets(x_c))
-            worst = int(np.max(levels[car]))
-            self.rec.log(f"train/car_{car:02d}", rr.Boxes3D(
-                centers=[(x_c, g.track_offset_m + dy, dz + g.car_floor_m + g.car_height_m / 2)],
-                half_sizes=[(g.car_length_m / 2, g.car_width_m / 2, g.car_height_m / 2)],
-                rotation_axis_angles=[rr.RotationAxisAngle(axis=(1.0, 0.0, 0.0), radians=roll)],
-                colors=[LEVEL_COLORS.get(worst, LEVEL_COLORS[2])], fill_mode=rr.components.FillMode.Solid,
-                labels=[f"car {car}"], show_labels=False))
-            wy, wz, _ = self._deck_offsets(xs)
-            self.rec.log(f"train/car_{car:02d}/wheelsets", rr.Points3D(
-                np.column_stack([xs, g.track_offset_m + wy, wz + 0.45]),
-                colors=[LEVEL_COLORS.get(int(lv), LEVEL_COLORS[2]) for lv in levels[car]],
-                radii=[0.45] * per_car, labels=[f"car {car} wheelset {w}" for w in range(per_car)],
-                show_labels=False))
+        f = self._frames
+        if f.times and (len(f.car_level[-1]) != self._cars or f.wheel_level[-1].shape[1] != self._per_car):
+            self._flush_frames()                       # the train changed: one shape per batch
+        positions = self._positions.reshape(self._cars, self._per_car)
+        levels = self._levels.reshape(self._cars, self._per_car)
+        head = positions.max(axis=1) + g.car_front_overhang_m
+        x_c = head - g.car_length_m / 2
+        dy, dz, roll = self._deck_offsets(x_c)
+        wy, wz, _ = self._deck_offsets(positions)
+        deck_centers, deck_roll = self._deck_frame()
+        f.times.append(t)
+        f.deck_centers.append(deck_centers)
+        f.deck_roll.append(deck_roll)
+        f.car_centers.append(np.column_stack([x_c, g.track_offset_m + dy, dz + g.car_floor_m + g.car_height_m / 2]))
+        f.car_roll.append(roll)
+        f.car_level.append(levels.max(axis=1))
+        f.wheel_points.append(np.stack([positions, g.track_offset_m + wy, wz + 0.45], axis=-1))
+        f.wheel_level.append(levels)
+        if self._oldest is None:
+            self._oldest = time.monotonic()
+
+    def _flush_frames(self) -> None:
+        """Send the buffered 3-D frames: one send_columns per entity (deck, each car, its wheelsets)."""
+        f = self._frames
+        if not f.times:
+            return
+        g = self.geometry
+        n = len(f.times)
+        time_index = [rr.TimeColumn(TIMELINE, duration=np.asarray(f.times, dtype=float))]
+        solid = rr.components.FillMode.Solid
+        self._send_deck(f.times, f.deck_centers, f.deck_roll)
+        car_centers, car_roll = np.stack(f.car_centers), np.stack(f.car_roll)        # (n, cars, 3), (n, cars)
+        car_level = np.stack(f.car_level)
+        wheel_points, wheel_level = np.stack(f.wheel_points), np.stack(f.wheel_level)   # (n, cars, per_car, 3)
+        cars, per_car = car_level.shape[1], wheel_level.shape[2]
+        half = (g.car_length_m / 2, g.car_width_m / 2, g.car_height_m / 2)
+        for car in range(cars):
+            self.rec.send_columns(f"train/car_{car:02d}", indexes=time_index, columns=rr.Boxes3D.columns(
+                centers=car_centers[:, car], half_sizes=[half] * n,
+                rotation_axis_angles=_roll_rotations(car_roll[:, car]),
+                colors=[LEVEL_COLORS.get(int(lv), LEVEL_COLORS[2]) for lv in car_level[:, car]],
+                fill_mode=[solid] * n, labels=[f"car {car}"] * n, show_labels=[False] * n))
+            self.rec.send_columns(f"train/car_{car:02d}/wheelsets", indexes=time_index, columns=[
+                *rr.Points3D.columns(
+                    positions=wheel_points[:, car].reshape(-1, 3),
+                    colors=[LEVEL_COLORS.get(int(lv), LEVEL_COLORS[2]) for lv in wheel_level[:, car].ravel()],
+                    radii=[0.45] * (per_car * n),
+                    labels=[f"car {car} wheelset {w}" for w in range(per_car)] * n).partition([per_car] * n),
+                *rr.Points3D.columns(show_labels=[False] * n)])
+        self._frames = _SceneFrames()
 
 
 # --- replaying a bag ---------------------------------------------------------------------------
@@ -570,6 +640,11 @@ def _check_options(magnification: float, scene_interval_s: float) -> None:
         raise ValueError(f"magnification must be > 0, got {magnification}")
     if not scene_interval_s >= 0:
         raise ValueError(f"scene_interval_s must be >= 0 s, got {scene_interval_s}")
+
+
+def _roll_rotations(radians) -> list:
+    """Rotations about +x (the deck's and the cars' roll) by ``radians``."""
+    return [rr.RotationAxisAngle(axis=(1.0, 0.0, 0.0), radians=float(r)) for r in np.asarray(radians).ravel()]
 
 
 def _snake(name: str) -> str:
