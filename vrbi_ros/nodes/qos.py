@@ -61,6 +61,22 @@ The ground-motion publisher sends sample i only when i <= acked + window, where 
 lowest of the solver's answer (the seq of its BridgeState) and every sink's ``acked_seq``
 (SinkReport): a sink that cannot keep up slows the whole run down instead of losing samples.
 
+Publishing
+----------
+What a ``publish`` costs (measured, docs/benchmarks.md "Node graph", 2026-12-16): with these
+profiles Fast DDS never blocks a writer on its readers here - the history (KEEP_ALL, at most
+``window`` samples in flight) stays far below its 5000-sample limit, so ``max_blocking_time`` is
+never reached, and transient-local durability costs nothing measurable per sample (a writer
+with 1500 samples kept publishes as fast as a volatile KEEP_LAST one).  In Fast DDS' default
+*synchronous* mode the publishing thread itself serialises the sample and hands it to every
+matched reader (shared-memory transport between local processes, no data-sharing: the types
+are unbounded), waking each reader's receiving thread; on two busy cores that wall time (0.4 ms
+for 4 readers of 5.5 kB, against 0.1 ms of its own CPU) grows with the load, as the readers'
+processes run in between.  The launcher therefore runs every node in the *asynchronous* mode
+(``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS``, :mod:`vrbi_ros.cli.launch`): ``publish``
+queues the sample and Fast DDS' sending thread delivers it, so the solver goes on stepping.
+Nothing is lost either way: the samples are still reliable and kept until acknowledged.
+
 End of a run
 ------------
 Each stream ends with an ``EndOfStream`` on ``/vrbi/end_of_stream`` (``topic`` = the stream,
