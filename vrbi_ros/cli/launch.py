@@ -115,6 +115,7 @@ SETTLE_S = 3.0           # [s] for stragglers after every EndOfStream has arrive
 SINK_STOP_S = 10.0       # [s] for the sinks to finish by themselves after the RunEnd of an aborted run
 FLUSH_S = 5.0            # [s] single process: for slow readers to acknowledge everything before the nodes go
 DISCOVERY_CHECK_S = 0.5  # [s] at least, between the launcher's node starting and the publisher starting
+OBSERVER_PERIOD_S = 0.02  # [s] multi-process: pause between two spins of the launcher's own node
 LOCK_DIR = Path("/tmp") if Path("/tmp").is_dir() else Path(tempfile.gettempdir())
 
 
@@ -467,6 +468,7 @@ def _observer_node(run_id: str):
 
     from vrbi_ros.engine.safety import linear_validity
     from vrbi_ros.io.messages import SequenceTally, run_end_msg, sink_report_from_msg
+    from vrbi_ros.nodes import create_drained_subscription
     from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM,
                                     LATCHED_QOS, RUN_END, RUN_INFO, SINK_REPORT, STREAMS, TOPICS, WHEELSET_SAFETY,
                                     keep_all, topic_types)
@@ -493,9 +495,9 @@ def _observer_node(run_id: str):
             self.last_time_s = 0.0                        # [s] the monitor's last sample
             self.sim_time_s = 0.0                         # [s] the solver's last step
             types = topic_types()
-            for topic, (_, qos) in TOPICS.items():
-                self.create_subscription(types[topic], topic, lambda m, info, t=topic: self._on(t, m, info),
-                                         keep_all(qos))
+            for topic, (_, qos) in TOPICS.items():   # a backlog in one wake-up (vrbi_ros.nodes)
+                create_drained_subscription(self, types[topic], topic, lambda m, info, t=topic: self._on(t, m, info),
+                                            keep_all(qos), with_info=True)
             self._run_end_pub = self.create_publisher(RunEnd, RUN_END, LATCHED_QOS)
             self.run_end_sent = None
 
@@ -652,7 +654,13 @@ class _MultiProcess:
             out.close()
 
     def _spin(self, executor, timeout: float = 0.02) -> None:
-        executor.spin_once(timeout_sec=timeout)
+        """What is ready, then a pause: the launcher wakes OBSERVER_PERIOD_S apart and takes the
+        messages queued meanwhile at once (vrbi_ros.nodes.spin_ready), leaving the CPU to the nodes."""
+        from vrbi_ros.nodes import spin_ready
+
+        spin_ready(executor, timeout)
+        _check_signals()
+        time.sleep(OBSERVER_PERIOD_S)
         _check_signals()
 
     def _watch(self, executor) -> Outcome:

@@ -23,6 +23,16 @@ What the nodes share, here:
   the first RunInfo / message): messages of another run on the same ROS domain are ignored,
   counted and reported (a warning when a run is first seen, ``foreign_messages`` in the
   diagnostics and the sinks' reports, a line at the end), never mixed into this run's;
+* :func:`create_drained_subscription` and :func:`spin_ready` - the sinks' (and the
+  launcher's) cheap way to take many messages: a callback that, after the message the executor
+  took, takes what else is queued on that subscription (at most ``DRAIN_LIMIT``), and one spin
+  that runs every callback ready now.  A node with ``SPIN_PERIOD_S`` > 0 (the recorder and the
+  Rerun logger) is spun that way, sleeping ``SPIN_PERIOD_S`` between spins: it wakes 50 times a
+  second and takes a backlog at once instead of waking up for every sample (each wake-up of an
+  rclpy node costs ~0.35 ms of CPU, against ~0.05 ms per message taken in a batch; measured,
+  docs/benchmarks.md "Node graph"), which leaves the CPU to the solver.  Nothing waits longer
+  for them than that period: they are not on the path of the samples, and the flow-control
+  window (32 samples) is far larger than what arrives in 20 ms at the graph's speed;
 * :func:`run_node` - the body of every ``main``: init, spin until the node says it is done,
   wait until subscribers have acknowledged everything, shut down.  SIGINT / SIGTERM make the
   node end its streams with an EndOfStream whose reason is ``"aborted: <node>: SIGINT"`` (or
@@ -42,12 +52,14 @@ from __future__ import annotations
 import math
 import signal
 import sys
+import time
 
 __all__ = ["declare", "declare_scenario_parameters", "scenario_from_parameters", "excitation_parameter",
-           "criteria_parameter", "declare_run_id", "RunFilter",
-           "run_info_for", "run_node", "GAL"]
+           "criteria_parameter", "declare_run_id", "RunFilter", "create_drained_subscription", "spin_ready",
+           "run_info_for", "run_node", "GAL", "DRAIN_LIMIT"]
 
 GAL = 0.01  # [m/s^2 per gal]
+DRAIN_LIMIT = 64  # [-] messages one drained callback takes at most (then the executor's other work)
 
 
 def declare(node, name: str, default, description: str, *, unit: str = "", low=None, high=None,
@@ -272,6 +284,59 @@ def run_info_for(sim, run_id: str, run_name: str = ""):
                         vehicle=sim.car.config.name, run_name=run_name)
 
 
+def create_drained_subscription(node, msg_type, topic: str, callback, qos, *, raw: bool = False,
+                                with_info: bool = False, limit: int = DRAIN_LIMIT):
+    """``node.create_subscription`` whose callback, after the message the executor took, takes
+    the messages already queued on the subscription too (at most ``limit`` in all, in order)
+    and hands each to ``callback`` (``callback(msg)``, or ``callback(msg, info)`` with
+    ``with_info``): a backlog costs one executor wake-up instead of one per message."""
+    holder = []
+
+    def more():
+        sub = holder[0]
+        for _ in range(max(0, int(limit) - 1)):
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return
+            yield got
+
+    if with_info:
+        def drained(msg, info):
+            callback(msg, info)
+            for m, i in more():
+                callback(m, i)
+    else:
+        def drained(msg):
+            callback(msg)
+            for m, _ in more():
+                callback(m)
+    sub = node.create_subscription(msg_type, topic, drained, qos, raw=raw)
+    holder.append(sub)
+    return sub
+
+
+def spin_ready(executor, timeout_sec: float, limit: int = 1000) -> int:
+    """Wait at most ``timeout_sec`` for a callback to be ready, then run it and every other one
+    ready by now (at most ``limit``); returns how many ran.  As ``spin_once`` for the first."""
+    from rclpy.executors import ShutdownException, TimeoutException
+
+    ran = 0
+    timeout = timeout_sec
+    while ran < limit:
+        try:
+            handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=timeout)
+        except (TimeoutException, ShutdownException):
+            break
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+        handler.result()
+        ran += 1
+        timeout = 0.0
+    return ran
+
+
 def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
     """Run one node in its own process; returns the exit status (see above).
 
@@ -301,8 +366,14 @@ def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        period = float(getattr(node, "SPIN_PERIOD_S", 0.0) or 0.0)
         while not received and not (node.done and exit_when_done):
-            executor.spin_once(timeout_sec=0.1)
+            if period > 0:                       # a sink: take whatever is ready, then sleep
+                spin_ready(executor, 0.1)
+                if not node.done:
+                    time.sleep(period)
+            else:
+                executor.spin_once(timeout_sec=0.1)
         if not received:
             node.flush(flush_timeout_s)
             return int(node.exit_code)

@@ -60,7 +60,8 @@ from rclpy.serialization import deserialize_message
 
 from vrbi_ros.io.mcap_io import BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_MAX_CHUNK_AGE_S, SchemaNotFoundError
 from vrbi_ros.io.messages import cdr_run_id
-from vrbi_ros.nodes import RunFilter, declare, declare_run_id, run_node, wait_all_acked
+from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
+                            wait_all_acked)
 from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SINK_REPORT, STREAMS, TOPICS,
                                 keep_all)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
@@ -104,6 +105,7 @@ class McapRecorder(Node):
     """Records the run's topics, raw, into an MCAP bag (module docstring)."""
 
     NODE_NAME = "mcap_recorder"
+    SPIN_PERIOD_S = 0.02   # run_node: take what is queued 50 times a second (vrbi_ros.nodes, spin_ready)
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
@@ -181,8 +183,8 @@ class McapRecorder(Node):
             return False
         if topic in (END_OF_STREAM, DERAILMENT_STATUS, SINK_REPORT, RUN_END, DIAGNOSTICS):
             self._decoders[topic] = cls
-        self._raw_subscriptions[topic] = self.create_subscription(
-            cls, topic, functools.partial(self._on_message, topic), qos, raw=True)
+        self._raw_subscriptions[topic] = create_drained_subscription(
+            self, cls, topic, functools.partial(self._on_message, topic), qos, raw=True, with_info=True)
         return True
 
     def _discover(self) -> None:

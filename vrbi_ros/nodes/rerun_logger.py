@@ -39,7 +39,8 @@ from pathlib import Path
 from rclpy.node import Node
 
 from vrbi_ros.io.rerun_views import DEFAULT_MAGNIFICATION, RerunViews, SceneGeometry
-from vrbi_ros.nodes import RunFilter, declare, declare_run_id, run_node, wait_all_acked
+from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
+                            wait_all_acked)
 from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SINK_REPORT, STREAMS, TOPICS,
                                 keep_all, topic_types)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
@@ -51,6 +52,7 @@ class RerunLogger(Node):
     """Logs the run's messages into Rerun through :class:`RerunViews` (module docstring)."""
 
     NODE_NAME = "rerun_logger"
+    SPIN_PERIOD_S = 0.02   # run_node: take what is queued 50 times a second (vrbi_ros.nodes, spin_ready)
 
     def __init__(self):
         super().__init__(self.NODE_NAME)
@@ -93,8 +95,8 @@ class RerunLogger(Node):
         for topic, (type_name, qos) in TOPICS.items():
             if topic in (DIAGNOSTICS, SINK_REPORT):
                 continue
-            self.create_subscription(classes[topic], topic,
-                                     functools.partial(self._on_message, topic, type_name), keep_all(qos))
+            create_drained_subscription(self, classes[topic], topic,
+                                        functools.partial(self._on_message, topic, type_name), keep_all(qos))
         self._timer = self.create_timer(0.1, self._tick)
         where = [f"file {rrd_path}"] if rrd_path else []
         if serve:
