@@ -41,6 +41,7 @@ one ``log`` per entity and frame; the recording holds the same rows).
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import json
 import shutil
@@ -161,6 +162,16 @@ class _Columns:
         self.entity, self.times, self.values = entity, [], []
 
 
+class _Block:
+    """Buffered scalar rows of several entities logged together (one per wheelset), each row an
+    (entities, k) array: split into one send_columns per entity when sent."""
+
+    __slots__ = ("entities", "times", "values")
+
+    def __init__(self, entities: tuple):
+        self.entities, self.times, self.values = entities, [], []
+
+
 class _SceneFrames:
     """Buffered 3-D frames (deck, car bodies, wheelsets), sent with send_columns: per frame the
     time, the deck's segment centres and rolls, and per car its body centre, roll and worst level
@@ -205,6 +216,7 @@ class RerunViews:
         self.max_latency_s = None if max_latency_s is None else float(max_latency_s)
         self.counts: dict[str, int] = {}          # message type -> messages logged
         self._columns: dict[str, _Columns] = {}
+        self._blocks: dict[tuple, _Block] = {}
         self._buffered = 0                            # messages whose scalars are buffered
         self._oldest: float | None = None             # monotonic time of the oldest of them
         self._styled: set[str] = set()
@@ -331,10 +343,9 @@ class RerunViews:
         n = cars * per_car
         vertical = _array(_get(msg, "vertical_force_n")).reshape(n, 2)
         lateral = _array(_get(msg, "lateral_force_n")).reshape(n, 2)
-        for i in range(n):
-            path = _wheelset_path(i, per_car)
-            self._row(f"forces/vertical/{path}", t, vertical[i], names=[f"V {s} [N]" for s in _SIDES])
-            self._row(f"forces/lateral/{path}", t, lateral[i], names=[f"H {s} [N]" for s in _SIDES])
+        paths = _wheelset_paths(n, per_car)
+        self._rows(tuple(f"forces/vertical/{p}" for p in paths), t, vertical, names=[f"V {s} [N]" for s in _SIDES])
+        self._rows(tuple(f"forces/lateral/{p}" for p in paths), t, lateral, names=[f"H {s} [N]" for s in _SIDES])
         self._positions = _array(_get(msg, "wheelset_position_m"))[:n]
         self._cars, self._per_car = cars, per_car
         self._count("ContactForces")
@@ -344,8 +355,7 @@ class RerunViews:
         cars, per_car = int(_get(msg, "cars")), int(_get(msg, "wheelsets_per_car"))
         n = cars * per_car
         yq = _array(_get(msg, "yq"))[:n]
-        for i in range(n):
-            self._row(f"yq/{_wheelset_path(i, per_car)}", t, yq[i:i + 1])
+        self._rows(tuple(f"yq/{p}" for p in _wheelset_paths(n, per_car)), t, yq.reshape(n, 1))
         self._row("yq/limits/possible_derailment", t, [YQ_SAFE_LIMIT],
                   names=[f"possible derailment ({YQ_SAFE_LIMIT:g})"], color=LEVEL_COLORS[1], width=2.0)
         self._row("yq/limits/derailment", t, [YQ_DERAILMENT_LIMIT],
@@ -456,6 +466,22 @@ class RerunViews:
         if self._oldest is None:
             self._oldest = time.monotonic()
 
+    def _rows(self, entities: tuple, t: float, values, *, names=None) -> None:
+        """One row of each of ``entities`` (row i of ``values``, shape (entities, k)), as :meth:`_row`
+        for each but buffered as one array."""
+        block = self._blocks.get(entities)
+        if block is None:
+            if names is not None:
+                for entity in entities:
+                    if entity not in self._styled:
+                        self._styled.add(entity)
+                        self.rec.log(entity, rr.SeriesLines(names=names), static=True)
+            block = self._blocks[entities] = _Block(entities)
+        block.times.append(t)
+        block.values.append(np.asarray(values, dtype=float).reshape(len(entities), -1))
+        if self._oldest is None:
+            self._oldest = time.monotonic()
+
     def _count(self, type_name: str) -> None:
         """One more message of ``type_name`` logged; sends the scalars when a batch is full."""
         self.counts[type_name] = self.counts.get(type_name, 0) + 1
@@ -475,6 +501,15 @@ class RerunViews:
                 indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(columns.times, dtype=float))],
                 columns=rr.Scalars.columns(scalars=values[:, 0] if values.shape[1] == 1 else values))
             columns.times, columns.values = [], []
+        for block in self._blocks.values():
+            if not block.times:
+                continue
+            values = np.stack(block.values)               # (rows, entities, k)
+            index = [rr.TimeColumn(TIMELINE, duration=np.asarray(block.times, dtype=float))]
+            for i, entity in enumerate(block.entities):
+                column = values[:, i, 0] if values.shape[2] == 1 else values[:, i, :]
+                self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=column))
+            block.times, block.values = [], []
         self._flush_frames()
         self._buffered = 0
         self._oldest = None
@@ -681,6 +716,12 @@ def _vec(value: Any) -> np.ndarray:
 def _wheelset_path(index: int, per_car: int) -> str:
     car, wheelset = divmod(index, per_car)
     return f"car_{car:02d}/wheelset_{wheelset}"
+
+
+@functools.lru_cache(maxsize=16)
+def _wheelset_paths(n: int, per_car: int) -> tuple:
+    """:func:`_wheelset_path` of wheelsets 0 .. n - 1."""
+    return tuple(_wheelset_path(i, per_car) for i in range(n))
 
 
 def _loopback(bind: str) -> str:
