@@ -37,9 +37,11 @@ Before any node starts (each an error naming the option, exit status 2):
 Then, by default, every node runs as its own process (``python -m vrbi_ros.nodes.<node>``, one
 parameters file for all, same ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set);
 ``--single-process`` runs them all in this process, in one executor.  Consumers start first, the
-ground-motion publisher last.  The launcher's own node subscribes to every topic
-(:data:`vrbi_ros.nodes.qos.TOPICS`), counts this run's messages and checks their ``seq``
-(messages lost = samples of a stream's EndOfStream ``total_count`` that never arrived).
+ground-motion publisher last, once the solver has subscribed to the ground motion (after
+building its model; at most 120 s), so that the stream starts with the solver ready.  The
+launcher's own node subscribes to every topic (:data:`vrbi_ros.nodes.qos.TOPICS`), counts this
+run's messages and checks their ``seq`` (messages lost = samples of a stream's EndOfStream
+``total_count`` that never arrived).
 
 Every sample reaches every sink: the recorder and the Rerun logger take part in the flow
 control (the publisher's parameter ``sinks``: it waits for their progress as for the solver's),
@@ -116,6 +118,7 @@ SINK_STOP_S = 10.0       # [s] for the sinks to finish by themselves after the R
 FLUSH_S = 5.0            # [s] single process: for slow readers to acknowledge everything before the nodes go
 DISCOVERY_CHECK_S = 0.5  # [s] at least, between the launcher's node starting and the publisher starting
 OBSERVER_PERIOD_S = 0.02  # [s] multi-process: pause between two spins of the launcher's own node
+SOLVER_READY_S = 120.0   # [s] at most, for the solver to subscribe before the publisher starts
 LOCK_DIR = Path("/tmp") if Path("/tmp").is_dir() else Path(tempfile.gettempdir())
 
 
@@ -610,6 +613,7 @@ class _MultiProcess:
             executor.add_node(self.observer)
             for spec in self.plan.nodes:
                 if spec.name == SOURCE:
+                    self._wait_for_solver(executor)
                     try:
                         _check_domain(self.plan, self.observer, started)
                     except DomainBusy as exc:
@@ -652,6 +656,20 @@ class _MultiProcess:
                                                  start_new_session=True, preexec_fn=_die_with_parent)
         if out is not None:
             out.close()
+
+    def _wait_for_solver(self, executor) -> None:
+        """Until the solver subscribes to the ground motion (it does once its model is built), it
+        exits, or SOLVER_READY_S pass: the stream then starts with the solver stepping, not while
+        it builds (the publisher itself is up in about a second)."""
+        from vrbi_ros.nodes.qos import GROUND_MOTION
+
+        solver = self.procs.get("vrbi_solver")
+        deadline = time.monotonic() + SOLVER_READY_S
+        while solver is not None and solver.poll() is None and time.monotonic() < deadline:
+            if any(i.node_name == "vrbi_solver" for i in self.observer.get_subscriptions_info_by_topic(GROUND_MOTION)):
+                return
+            executor.spin_once(timeout_sec=0.05)
+            _check_signals()
 
     def _spin(self, executor, timeout: float = 0.02) -> None:
         """What is ready, then a pause: the launcher wakes OBSERVER_PERIOD_S apart and takes the
