@@ -3,7 +3,11 @@
 1. ``--max-speed``: the whole graph (publisher, solver, monitor, MCAP recorder, Rerun logger,
    each its own process): streaming time from the first GroundMotion to the last
    WheelsetSafety seen by an observer, simulated seconds per streaming second (target >= 10),
-   and the messages lost (from the launcher's own count and the observer's seq check).
+   and the messages lost (from the launcher's own count and the observer's seq check).  The
+   first GroundMotion goes out as soon as the publisher is up, possibly while the solver is
+   still building its model, so ``stepping_s`` / ``stepping_factor`` also give the time from
+   the first to the last WheelsetSafety (the solver's stepping, as the launcher's
+   ``real_time_factor`` counts it).
 2. ``--rate 1``: latency from GroundMotion seq i to WheelsetSafety seq i, both received by the
    same observer process (so the clocks agree), p50 and p99.
 
@@ -73,7 +77,10 @@ def observe_run(launch_args: list[str]) -> dict:
     common = [i for i in range(n) if i in gm and i in ws]
     lat = np.array([ws[i] - gm[i] for i in common])
     stream = (max(ws.values()) - min(gm.values())) if ws and gm else float("nan")
-    return {"launch_wall_s": wall, "streaming_s": stream, "simulated_time_s": summary["simulated_time_s"],
+    stepping = (max(ws.values()) - min(ws.values())) if ws else float("nan")
+    return {"launch_wall_s": wall, "streaming_s": stream, "stepping_s": stepping,
+            "launch_real_time_factor": summary.get("real_time_factor"),
+            "simulated_time_s": summary["simulated_time_s"],
             "samples": n, "observer_missing": {"ground_motion": n - len(gm), "wheelset_safety": n - len(ws)},
             "messages_lost": summary["messages_lost"], "max_yq": summary["max_yq"],
             "latency_ms": {"p50": float(np.percentile(lat, 50) * 1e3), "p99": float(np.percentile(lat, 99) * 1e3),
@@ -90,10 +97,12 @@ def main() -> None:
     common = ["--cars", str(args.cars)] + (["--duration", str(args.duration)] if args.duration else [])
     fast = observe_run(["--max-speed", *common])
     fast["realtime_factor"] = fast["simulated_time_s"] / fast["streaming_s"]
+    fast["stepping_factor"] = fast["simulated_time_s"] / fast["stepping_s"]
     paced = observe_run(["--rate", "1", *common])
     print(f"max speed: {fast['simulated_time_s']:.2f} s simulated streamed in {fast['streaming_s']:.2f} s "
           f"-> {fast['realtime_factor']:.2f} x real time (target 10); launch wall {fast['launch_wall_s']:.1f} s; "
-          f"messages lost {fast['messages_lost']}")
+          f"messages lost {fast['messages_lost']}; first to last WheelsetSafety {fast['stepping_s']:.2f} s -> "
+          f"{fast['stepping_factor']:.2f} x (launch summary real_time_factor {fast['launch_real_time_factor']})")
     la = paced["latency_ms"]
     print(f"rate 1: GroundMotion -> WheelsetSafety latency p50 {la['p50']:.2f} ms, p99 {la['p99']:.2f} ms, "
           f"max {la['max']:.2f} ms over {paced['samples']} samples; messages lost {paced['messages_lost']}")
