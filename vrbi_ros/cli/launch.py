@@ -37,9 +37,11 @@ Before any node starts (each an error naming the option, exit status 2):
 Then, by default, every node runs as its own process (``python -m vrbi_ros.nodes.<node>``, one
 parameters file for all, same ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set);
 ``--single-process`` runs them all in this process, in one executor.  Consumers start first, the
-ground-motion publisher last.  The launcher's own node subscribes to every topic
-(:data:`vrbi_ros.nodes.qos.TOPICS`), counts this run's messages and checks their ``seq``
-(messages lost = samples of a stream's EndOfStream ``total_count`` that never arrived).
+ground-motion publisher last, once the solver has subscribed to the ground motion (after
+building its model; at most 120 s), so that the stream starts with the solver ready.  The
+launcher's own node subscribes to every topic (:data:`vrbi_ros.nodes.qos.TOPICS`), counts this
+run's messages and checks their ``seq`` (messages lost = samples of a stream's EndOfStream
+``total_count`` that never arrived).
 
 Every sample reaches every sink: the recorder and the Rerun logger take part in the flow
 control (the publisher's parameter ``sinks``: it waits for their progress as for the solver's),
@@ -66,7 +68,11 @@ SIGTERM) does the same with the reason "interrupted" and exits 130.  Exit status
 completed run with every sample everywhere; 2 for bad input or a busy domain.
 
 Node processes get one BLAS thread each (OPENBLAS/OMP/MKL_NUM_THREADS=1 unless set): several
-busy processes with default OpenBLAS pools oversubscribe the cores.
+busy processes with default OpenBLAS pools oversubscribe the cores.  They publish in Fast DDS'
+asynchronous mode (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` unless set, also for the
+single-process mode): ``publish`` queues the sample and returns, and Fast DDS' own thread sends
+it to every reader, so the solver's step is not held up by the sending to the monitor, the
+sinks and the launcher (:mod:`vrbi_ros.nodes.qos`, "Publishing").
 
 ``--param NODE:NAME=VALUE`` sets one node's parameter (repeatable; VALUE is YAML), e.g.
 ``rerun_logger:delay_per_message_s=0.01`` (a slow sink, for tests).
@@ -101,12 +107,18 @@ from .network import add_network_options, apply_network_options
 #: processes, and OpenBLAS threads oversubscribing the cores slow the solver's step by up to 50x
 #: (measured on 2 cores: 124 ms against 2.3 ms per step of 15 cars).
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: middleware settings of every node, unless set in the environment: publish() hands the sample
+#: to Fast DDS' sending thread instead of sending it to every reader itself (measured on 2 loaded
+#: cores, 4 readers of 5.5 kB: 0.40 -> 0.09 ms of wall time per publish; docs/benchmarks.md)
+MIDDLEWARE_VARIABLES = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
 END_GRACE_S = 30.0       # [s] for the sinks to finish after the end of the run, without progress
 STOP_GRACE_S = 10.0      # [s] after SIGINT before SIGKILL
 SETTLE_S = 3.0           # [s] for stragglers after every EndOfStream has arrived
 SINK_STOP_S = 10.0       # [s] for the sinks to finish by themselves after the RunEnd of an aborted run
 FLUSH_S = 5.0            # [s] single process: for slow readers to acknowledge everything before the nodes go
 DISCOVERY_CHECK_S = 0.5  # [s] at least, between the launcher's node starting and the publisher starting
+OBSERVER_PERIOD_S = 0.02  # [s] multi-process: pause between two spins of the launcher's own node
+SOLVER_READY_S = 120.0   # [s] at most, for the solver to subscribe before the publisher starts
 LOCK_DIR = Path("/tmp") if Path("/tmp").is_dir() else Path(tempfile.gettempdir())
 
 
@@ -459,6 +471,7 @@ def _observer_node(run_id: str):
 
     from vrbi_ros.engine.safety import linear_validity
     from vrbi_ros.io.messages import SequenceTally, run_end_msg, sink_report_from_msg
+    from vrbi_ros.nodes import create_drained_subscription
     from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM,
                                     LATCHED_QOS, RUN_END, RUN_INFO, SINK_REPORT, STREAMS, TOPICS, WHEELSET_SAFETY,
                                     keep_all, topic_types)
@@ -485,9 +498,9 @@ def _observer_node(run_id: str):
             self.last_time_s = 0.0                        # [s] the monitor's last sample
             self.sim_time_s = 0.0                         # [s] the solver's last step
             types = topic_types()
-            for topic, (_, qos) in TOPICS.items():
-                self.create_subscription(types[topic], topic, lambda m, info, t=topic: self._on(t, m, info),
-                                         keep_all(qos))
+            for topic, (_, qos) in TOPICS.items():   # a backlog in one wake-up (vrbi_ros.nodes)
+                create_drained_subscription(self, types[topic], topic, lambda m, info, t=topic: self._on(t, m, info),
+                                            keep_all(qos), with_info=True)
             self._run_end_pub = self.create_publisher(RunEnd, RUN_END, LATCHED_QOS)
             self.run_end_sent = None
 
@@ -600,6 +613,7 @@ class _MultiProcess:
             executor.add_node(self.observer)
             for spec in self.plan.nodes:
                 if spec.name == SOURCE:
+                    self._wait_for_solver(executor)
                     try:
                         _check_domain(self.plan, self.observer, started)
                     except DomainBusy as exc:
@@ -634,6 +648,8 @@ class _MultiProcess:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         for var in BLAS_THREAD_VARIABLES:
             env.setdefault(var, "1")
+        for var, value in MIDDLEWARE_VARIABLES.items():
+            env.setdefault(var, value)
         cmd = [sys.executable, "-m", spec.module, "--ros-args", "--params-file", str(params)]
         self.procs[spec.name] = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=out,
                                                  stderr=subprocess.STDOUT if out else None,
@@ -641,8 +657,28 @@ class _MultiProcess:
         if out is not None:
             out.close()
 
+    def _wait_for_solver(self, executor) -> None:
+        """Until the solver subscribes to the ground motion (it does once its model is built), it
+        exits, or SOLVER_READY_S pass: the stream then starts with the solver stepping, not while
+        it builds (the publisher itself is up in about a second)."""
+        from vrbi_ros.nodes.qos import GROUND_MOTION
+
+        solver = self.procs.get("vrbi_solver")
+        deadline = time.monotonic() + SOLVER_READY_S
+        while solver is not None and solver.poll() is None and time.monotonic() < deadline:
+            if any(i.node_name == "vrbi_solver" for i in self.observer.get_subscriptions_info_by_topic(GROUND_MOTION)):
+                return
+            executor.spin_once(timeout_sec=0.05)
+            _check_signals()
+
     def _spin(self, executor, timeout: float = 0.02) -> None:
-        executor.spin_once(timeout_sec=timeout)
+        """What is ready, then a pause: the launcher wakes OBSERVER_PERIOD_S apart and takes the
+        messages queued meanwhile at once (vrbi_ros.nodes.spin_ready), leaving the CPU to the nodes."""
+        from vrbi_ros.nodes import spin_ready
+
+        spin_ready(executor, timeout)
+        _check_signals()
+        time.sleep(OBSERVER_PERIOD_S)
         _check_signals()
 
     def _watch(self, executor) -> Outcome:
@@ -756,6 +792,8 @@ class _SingleProcess:
         ros_args = ["--ros-args", "--params-file", str(params)]
         if not self.args.verbose:
             ros_args += ["--log-level", "warn"]
+        for var, value in MIDDLEWARE_VARIABLES.items():
+            os.environ.setdefault(var, value)    # read by the middleware when each publisher is made
         rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
         outcome = Outcome()
         executor = SingleThreadedExecutor()
