@@ -30,6 +30,7 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from .. import criteria, safety
 from ..config import ConfigError, load
@@ -417,14 +418,28 @@ class Simulation:
         if self.columns != "single":
             acc, disp = np.zeros((len(ZONES), 3)), np.zeros((len(ZONES), 3))
         sys_ = self.system
-        d0 = st.d[:, 0]
-        md, ma = sys_.midspan_response(d0, st.ddd[:, 0])
-        lat, ver = np.abs(sys_.ballast_relative_displacement(d0, np.asarray(disp, dtype=float)))
-        regions = np.array([[lat[m].max(initial=0.0), ver[m].max(initial=0.0)] for m in self._region_masks])
+        rows = self._output_rows()
+        if rows is None:                                   # the general path: full-size state copies
+            d0 = st.d[:, 0]
+            md, ma = sys_.midspan_response(d0, st.ddd[:, 0])
+            lat, ver = np.abs(sys_.ballast_relative_displacement(d0, np.asarray(disp, dtype=float)))
+            regions = np.array([[lat[m].max(initial=0.0), ver[m].max(initial=0.0)] for m in self._region_masks])
+            lat_max, ver_max, kink = float(lat.max()), float(ver.max()), sys_.abutment_kink(d0)
+        else:
+            md, ma, lat_max, ver_max, regions, kink = rows.outputs(st, disp)
         bridge = BridgeSample(md[:3], ma[:3] + sys_.midspan_quasi_static(acc), float(md[3]), float(ma[3]),
-                              float(lat.max()), float(ver.max()), sys_.abutment_kink(d0), regions)
+                              lat_max, ver_max, kink, regions)
         return StepResult(self.step_index, self.step_index * self.dt, V0, H0,
                           st.wheel_x(st.t), res.yq, res.syq, res.level, bridge, Vf, Hf)
+
+    def _output_rows(self) -> "_OutputRows | None":
+        """The bridge outputs' rows of the part the stepper steps now (built when it changes),
+        or None where they cannot be (a system without ballast rows)."""
+        part = self.stepper._part
+        cached = getattr(self, "_output_rows_cache", None)
+        if cached is None or cached.part is not part:
+            cached = self._output_rows_cache = _OutputRows.build(self.system, part, self.stepper.coef.a[0])
+        return cached if cached.ok else None
 
     def disturb_vehicles(self, velocity) -> None:
         """Add ``velocity`` (broadcast to (cars, 15): car body and bogies' v, w, theta, phi, psi
@@ -629,6 +644,96 @@ class Simulation:
                 V[first:i + 1], H[first:i + 1] = self.car.contact_forces(*states[:, :m], gravity=gravity)
                 first = i + 1
         return np.arange(n) * self.dt, V, H
+
+
+class _OutputRows:
+    """The bridge outputs of state column 0 (:class:`BridgeSample`) from the stepped part's
+    state, on the rows they need only (no full-size copies of d and d''): the midspan and
+    abutment-kink DOFs gathered from the part (a DOF outside it is at rest, 0), the ballast's
+    rail-minus-support rows restricted to the part's columns (the columns left out multiply
+    exact zeros) and grouped by region.  The same arithmetic as
+    :meth:`~vrbi_ros.engine.track_bridge.system.TrackBridgeSystem.midspan_response`,
+    ``ballast_relative_displacement`` and ``abutment_kink`` on the full-size state, so the same
+    values (bit for bit: each row sums the same products in the same order)."""
+
+    ok = False
+
+    @classmethod
+    def build(cls, system, part, a0: float) -> "_OutputRows":
+        self = cls()
+        self.part = part
+        nb = system.ballast_lateral.shape[0]
+        try:
+            mid = np.asarray(system._midspan_idx)
+            kink_nodes = system._kink_nodes
+        except AttributeError:
+            return self
+        if nb == 0 or not hasattr(system, "ballast_lateral_support"):
+            return self
+        from ..elements.shape import V as V_, W as W_
+        self.a0 = a0
+        self.n = part.n
+        ndof = system.ndof
+
+        def at(full):                                      # part row of full DOFs (n: a zero entry)
+            full = np.asarray(full, dtype=int)
+            i = part.index[np.where(full < 0, full + ndof, full)]
+            return np.where(i >= 0, i, part.n)
+
+        self.mid_valid = mid >= 0
+        self.mid_rows = at(mid[self.mid_valid])
+        kink = []
+        for name in ("left", "right"):
+            inside, outside = kink_nodes[name]
+            kink += [inside[W_], outside[W_], inside[V_], outside[V_]]
+        self.kink_rows = at(kink)
+        # ballast rows grouped by region (lateral then vertical), restricted to the part's columns
+        order = np.concatenate([np.flatnonzero(system.ballast_region == r) for r in REGIONS])
+        if order.size != nb:
+            return self
+        bounds = np.cumsum([0] + [int((system.ballast_region == r).sum()) for r in REGIONS])
+        self.bounds = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        cols = part.dofs
+        B = sp.vstack([system.ballast_lateral.tocsr()[order][:, cols],
+                       system.ballast_vertical.tocsr()[order][:, cols]], format="csr")
+        B.sort_indices()
+        self.B = B
+        self.S = np.ascontiguousarray(np.vstack([system.ballast_lateral_support[order],
+                                                 system.ballast_vertical_support[order]]))
+        self.nb = nb
+        self.zoned = system.zoned
+        self.ok = True
+        return self
+
+    def outputs(self, st, disp):
+        """Midspan displacement and acceleration (4,), the ballast's maxima (lateral, vertical),
+        by region (3, 2), and the abutment kink (2, 2) of state column 0."""
+        state = st._state()
+        n = self.n
+        d = np.empty(n + 1)
+        d[:n] = state[:n, 0]
+        d[n] = 0.0
+        md, ma = np.zeros(4), np.zeros(4)
+        rows = self.mid_rows
+        md[self.mid_valid] = d[rows]
+        h_a = state[n:2 * n, 0][np.minimum(rows, n - 1)]
+        ma[self.mid_valid] = np.where(rows < n, self.a0 * d[rows] - h_a, 0.0)      # d'' = a0 d - h_a
+        k = d[self.kink_rows]
+        kink = np.array([[k[0] - k[1], k[2] - k[3]], [k[4] - k[5], k[6] - k[7]]])
+        ug = np.asarray(disp, dtype=float)
+        if ug.shape[0] == 3 and ug.shape[:2] != (len(ZONES), 3):         # uniform: the ground's own
+            g = np.concatenate([ug[2:3], ug[1:2]])
+            rel = self.B @ d[:n]
+            rel[:self.nb] -= g[0]
+            rel[self.nb:] -= g[1]
+        else:
+            rel = self.B @ d[:n] - self.S @ self.zoned(ug)
+        rel = np.abs(rel)
+        nb = self.nb
+        regions = np.array([[rel[a:b].max(initial=0.0), rel[nb + a:nb + b].max(initial=0.0)]
+                            for a, b in self.bounds])
+        lat_max, ver_max = regions.max(axis=0)
+        return md, ma, float(lat_max), float(ver_max), regions, kink
 
 
 def energy_summary(E: np.ndarray) -> dict:
