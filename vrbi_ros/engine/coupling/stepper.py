@@ -58,6 +58,7 @@ import scipy.sparse.linalg as spla
 from scipy.linalg.lapack import dgbsv
 
 from ..integration import BandedSPDSolver, NewmarkCoefficients
+from ..integration import kernels
 from ..integration.banded import MULTI_RHS
 from .contact import TrackLine, shape_coefficients, shape_rows
 from .vehicle_model import VehicleModel
@@ -306,10 +307,12 @@ class _Pattern:
     unique : the wheels share no DOF (scatters may use plain fancy indexing)
     mask : (C, nw, 1, 10) 1 / 0 for free / fixed contact DOFs, or None if all are free
     coupling : the vehicles and wheels the interface matrix couples
-    columns : (C nw, 10, P1 nw 10) for each wheel j, K_bar^-1[DOFs of j, DOFs of the
-        wheels of the vehicles j couples to] (zero for padding)
+    block : (C nw, P1 nw) for each wheel j, the blocks K_bar^-1[DOFs of j, DOFs of the wheels
+        of the vehicles j couples to] (flat index into the inverse's blocks; padding: a zero block)
     window : the :class:`Window` holding the wheels' DOFs (None: solve on all rows)
     window_rows : (C nw 10,) the rows of the wheels' contact DOFs in the window
+    columns : (C nw, 10, P1 nw 10) those blocks gathered, K_bar^-1[DOFs of j, DOFs of the
+        wheels of the vehicles j couples to] (built on first use: :meth:`CoupledStepper.interface_matrix`)
     """
 
     rows: np.ndarray
@@ -317,9 +320,10 @@ class _Pattern:
     unique: bool
     mask: np.ndarray | None
     coupling: _Coupling
-    columns: np.ndarray
+    block: np.ndarray
     window: Window | None
     window_rows: np.ndarray | None
+    columns: np.ndarray | None = None
 
 
 class CoupledStepper:
@@ -380,6 +384,7 @@ class CoupledStepper:
         self._shape = shape_coefficients(line.h)[:, :, self.field_index, :]          # (4, 3, nk, 10)
         self._Q = np.zeros((3, self.n_vehicles, self.free.size, self.k))           # q_f, h_af, h_vf
         self._part = None
+        self._work = None
         self._use_part(inverse.part(()))
         self._static_equilibrium()
         self._qw = self._contact_state()
@@ -556,15 +561,14 @@ class CoupledStepper:
             self._coupling, self._coupling_key = self._couple(coupled), ckey
         cp = self._coupling
         d = np.where(cp.padding, 2 * inv.band + 1, slot.take(cp.pairs))       # (j, slot w): the block's delta
-        block = (d * n_el + ej[:, None])[:, None, :] * 10 + np.arange(10)[:, None]
-        columns = inv.blocks.reshape(-1, 10).take(block.reshape(nW, -1), axis=0).reshape(nW, 10, -1)
+        block = d * n_el + ej[:, None]                                         # (j, slot w) into the blocks
         window = self._pattern_cache.window if self._pattern_key is not None else None
         first, last = (rows.min(), rows.max()) if mask is None else (rows[live.ravel()].min(), rows[live.ravel()].max())
         if window is None or not window.t0 <= first <= last < window.t1:
             window = part.window(first, last)
         window_rows = None if window is None else np.where(live.ravel(), rows - window.t0, 0)
         self._pattern_cache = _Pattern(rows, np.concatenate([rows + part.n, rows + 2 * part.n]), unique, mask,
-                                       cp, columns, window, window_rows)
+                                       cp, block, window, window_rows)
         self._pattern_key = key
         return self._pattern_cache
 
@@ -612,20 +616,83 @@ class CoupledStepper:
             self._use_part(self.inverse.part(np.union1d(np.setdiff1d(np.arange(3), self._lacking), moving)))
 
     # ------------------------------------------------------------------ stepping
-    def step(self, acc: np.ndarray, vel: np.ndarray, disp: np.ndarray) -> None:
-        """Advance one step; ``acc``, ``vel``, ``disp`` [m/s^2, m/s, m] of the ground at t + dt,
-        engine frame: each the zones' (G, k) inputs (or (G,) for one column; G = 3 per zone of
-        :data:`~vrbi_ros.engine.track_bridge.system.ZONES`), or a uniform (3, k) / (3,)
-        motion of every zone alike."""
-        a0, a1 = self.coef.a[:2]
-        s, k = self.speed, self.k
-        G = self.inverse.n_inputs
+    def _ground(self, acc, vel, disp) -> np.ndarray:
+        """The ground sample (3, G, k) of a step from its three quantities."""
+        G, k = self.inverse.n_inputs, self.k
         ground = np.empty((3, G, k))
         for q, g in enumerate((acc, vel, disp)):
             g = np.asarray(g, dtype=float)
             if g.shape[0] == 3 and G != 3:
                 g = np.concatenate([g] * (G // 3), axis=0)
             ground[q] = g.reshape(G, -1)
+        return ground
+
+    def step(self, acc: np.ndarray, vel: np.ndarray, disp: np.ndarray) -> None:
+        """Advance one step; ``acc``, ``vel``, ``disp`` [m/s^2, m/s, m] of the ground at t + dt,
+        engine frame: each the zones' (G, k) inputs (or (G,) for one column; G = 3 per zone of
+        :data:`~vrbi_ros.engine.track_bridge.system.ZONES`), or a uniform (3, k) / (3,)
+        motion of every zone alike.
+
+        The compiled sequence (:mod:`~vrbi_ros.engine.integration.kernels`) of the numpy
+        step :meth:`_step_numpy` (the same sums; they differ by round-off only)."""
+        ground = self._ground(acc, vel, disp)
+        t1 = self.t + self.coef.dt
+        if t1 > self.t_end + 1e-9:
+            raise RuntimeError(f"step to t = {t1:.6g} s is past the prepared end t_end = {self.t_end:.6g} s")
+        self._admit(ground)
+        a0, a1 = self.coef.a[:2]
+        s, k = self.speed, self.k
+        C, nw, nk, nf = self.n_vehicles, self.nw, self.nk, self.free.size
+        nc = nw * nk
+        ws = self._work
+        if ws is None or ws["k"] != k:
+            ws = self._work = {"k": k, "e": np.zeros((C, nw), dtype=np.int64),
+                               "R": np.empty((C, nw, 3 * nk, 10)), "hQ": np.empty((2, C, nf, k)),
+                               "Nh": np.empty((C, 3 * nc, k)), "rf": np.empty((C, nf, k)),
+                               "P": np.ascontiguousarray(self._shape.reshape(4, -1)),
+                               "offsets": np.ascontiguousarray(self.vehicle.wheel_offsets, dtype=float)}
+        line = self.line
+        e, R = ws["e"], ws["R"]
+        kernels.wheel_rows(self.x0, ws["offsets"], s * t1, line.start, line.h, line.x, ws["P"], e,
+                           R.reshape(C, nw, -1))
+        pat = self._pattern(e)
+        if pat.mask is not None:
+            R = R * pat.mask
+        part, Q = self._part, self._Q
+        n = part.n
+        # this step's history from the current state; B = [d (written at the end); h_a; h_v; ground]
+        B = self._buffers[1 - self._current]
+        np.matmul(self._next_history, self._state().reshape(3, -1), out=B[n:3 * n].reshape(2, -1))
+        B[3 * n:] = ground.reshape(-1, k)
+        r = part.history @ B[n:]                                             # r_s (n, k)
+        hQ, Nh, rf = ws["hQ"], ws["Nh"], ws["rf"]
+        kernels.vehicle_rhs(self._next_history, Q, hQ, B, n, pat.rows, R, nk, self._R_hist, self._g_hist, r, Nh, rf)
+        z = part.solve(r, out=B[:n])                                         # written as the new state d
+        W = self._w_rows(R)                                                   # (C, nw 10, nc)
+        Wz = W.swapaxes(1, 2) @ z[pat.rows].reshape(C, nw * 10, k)           # W^T z
+        y = self._solve_interface(pat, self._interface_matrix(pat, W, R[:, :, :nk]), Wz).reshape(C * nc, k)
+        if pat.window is None:
+            kernels.scatter_wheels(r, pat.rows, R, nk, y, -1.0)              # r_s + N^T (y_rhs - y)
+            d1 = part.solve(r, out=B[:n])
+        else:                                                                 # z - K_bar^-1 U y
+            w = pat.window
+            load = np.zeros((w.t1 - w.t0, k))
+            kernels.scatter_wheels(load, pat.window_rows, R, nk, y, 1.0)
+            kernels.window_correct(z, w.t0, _solve(w.schur, load), w.rows, w.phi, w.edge)
+            d1 = z
+        qw = np.empty((3, C, nc, k))
+        kernels.finish_step(d1, pat.rows, R, nk, self.Vbar_inv, self._VD, rf, hQ, Nh, a0, a1, s, Q, qw)
+        self._current = 1 - self._current
+        self._qw = (qw[0], qw[1], qw[2])
+        self.t = t1
+        self.n_steps += 1
+
+    def _step_numpy(self, acc: np.ndarray, vel: np.ndarray, disp: np.ndarray) -> None:
+        """:meth:`step` in numpy / scipy operations (the reference the compiled step is checked against)."""
+        a0, a1 = self.coef.a[:2]
+        s, k = self.speed, self.k
+        G = self.inverse.n_inputs
+        ground = self._ground(acc, vel, disp)
         t1 = self.t + self.coef.dt
         if t1 > self.t_end + 1e-9:
             raise RuntimeError(f"step to t = {t1:.6g} s is past the prepared end t_end = {self.t_end:.6g} s")
@@ -697,6 +764,9 @@ class CoupledStepper:
         N_j K_bar^-1[j, wheels of all vehicles j couples to] for every wheel j at once, then
         the rows each vehicle needs, times that vehicle's W (one product per vehicle)."""
         nW, nk, cp = N.shape[0] * N.shape[1], self.nk, pat.coupling
+        if pat.columns is None:
+            block = pat.block[:, None, :] * 10 + np.arange(10)[:, None]
+            pat.columns = self.inverse.blocks.reshape(-1, 10).take(block.reshape(nW, -1), axis=0).reshape(nW, 10, -1)
         Y = N.reshape(nW, nk, 10) @ pat.columns                              # (C nw, nk, P1 nw 10)
         Y = Y.reshape(nW, nk, -1, W.shape[1])[cp.pair_wheel, :, cp.pair_slot]  # (C, P2, nk, nw 10)
         return Y.reshape(W.shape[0], -1, W.shape[1]) @ W

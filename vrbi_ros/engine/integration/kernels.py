@@ -86,9 +86,187 @@ def cholesky_solve(lp, li, lv, up, ui, uv, dinv, b, x):
         _sub1(lp, li, lv, up, ui, uv, dinv, b, x, c0)
     return x
 
+# ---------------------------------------------------------------- the coupled step (coupling.stepper)
+#
+# The per-step sequence of small operations of :meth:`~vrbi_ros.engine.coupling.stepper.CoupledStepper.step`
+# (wheel rows, history, vehicle right-hand side, interface matrix and its banded LU, scatter,
+# window correction, contact kinematics, state update), each a loop over the same sums as the
+# numpy expression it replaces.  Index conventions: C vehicles, nw wheels each, nk contact
+# fields per wheel, nc = nw nk, nf free DOFs per vehicle, k state columns; a wheel's 10 contact
+# DOFs are at ``rows[(c nw + w) 10 + b]`` of the part.
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def wheel_rows(x0, offsets, st, start, h, xnodes, P, e, R):
+    """Elements e (C, nw) and rows R (C, nw, m) = sum_p xi^p P[p] (xi = s / h) of every wheel at
+    x = x0[c] + st + offsets[w] (st = speed t): the arithmetic of ``TrackLine.locate`` and
+    ``contact.shape_rows``."""
+    C, nw, m = R.shape
+    last = xnodes.shape[0] - 2
+    for c in range(C):
+        for w in range(nw):
+            x = x0[c] + st + offsets[w]
+            el = int(np.floor((x - start) / h + 1e-12))
+            if el < 0:
+                el = 0
+            elif el > last:
+                el = last
+            e[c, w] = el
+            xi = (x - xnodes[el]) / h
+            p2 = xi * xi
+            p3 = p2 * xi
+            for j in range(m):
+                R[c, w, j] = P[0, j] + xi * P[1, j] + p2 * P[2, j] + p3 * P[3, j]
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def vehicle_rhs(nh, Q, hQ, B, n, rows, R, nk, R_hist, g_hist, r, Nh, rf):
+    """The vehicles' part of a step's right-hand side.  hQ (2, C, nf, k) = nh Q (the free DOFs'
+    next history); Nh (C, 3 nc, k) = [N h_a; N h_v; N' h_v] at the contact points (h_a, h_v at
+    B[n:2 n], B[2 n:3 n]); [r_f; y_rhs] = R_hist [Nh; h_af; h_vf] + g_hist, r_f into rf
+    (C, nf, k); r[rows] += N^T y_rhs (the wheels' nodal forces, added wheel by wheel)."""
+    C, nw = R.shape[0], R.shape[1]
+    nf, k = Q.shape[2], Q.shape[3]
+    nc = nw * nk
+    X = np.empty(3 * nc + 2 * nf)
+    y = np.empty(nc)
+    for c in range(C):
+        for col in range(k):
+            for f in range(nf):
+                for q in range(2):
+                    hQ[q, c, f, col] = nh[q, 0] * Q[0, c, f, col] + nh[q, 1] * Q[1, c, f, col] \
+                        + nh[q, 2] * Q[2, c, f, col]
+            for w in range(nw):
+                base = (c * nw + w) * 10
+                for q in range(nk):
+                    a = 0.0
+                    v = 0.0
+                    dv = 0.0
+                    for b in range(10):
+                        i = rows[base + b]
+                        a += R[c, w, q, b] * B[n + i, col]
+                        hv = B[2 * n + i, col]
+                        v += R[c, w, q, b] * hv
+                        dv += R[c, w, nk + q, b] * hv
+                    Nh[c, w * nk + q, col] = a
+                    Nh[c, nc + w * nk + q, col] = v
+                    Nh[c, 2 * nc + w * nk + q, col] = dv
+            for i in range(3 * nc):
+                X[i] = Nh[c, i, col]
+            for f in range(nf):
+                X[3 * nc + f] = hQ[0, c, f, col]
+                X[3 * nc + nf + f] = hQ[1, c, f, col]
+            for i in range(nf + nc):
+                a = 0.0
+                for j in range(X.shape[0]):
+                    a += R_hist[i, j] * X[j]
+                a += g_hist[i, col]
+                if i < nf:
+                    rf[c, i, col] = a
+                else:
+                    y[i - nf] = a
+            for w in range(nw):
+                base = (c * nw + w) * 10
+                for b in range(10):
+                    a = 0.0
+                    for q in range(nk):
+                        a += R[c, w, q, b] * y[w * nk + q]
+                    r[rows[base + b], col] += a
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def scatter_wheels(target, rows, R, nk, y, sign):
+    """target[rows] += sign N^T y: the nodal forces of the wheel forces y (C nc, k), wheel by wheel."""
+    C, nw = R.shape[0], R.shape[1]
+    k = y.shape[1]
+    for c in range(C):
+        for w in range(nw):
+            base = (c * nw + w) * 10
+            for b in range(10):
+                i = rows[base + b]
+                for col in range(k):
+                    a = 0.0
+                    for q in range(nk):
+                        a += R[c, w, q, b] * y[(c * nw + w) * nk + q, col]
+                    if sign < 0:
+                        target[i, col] -= a
+                    else:
+                        target[i, col] += a
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def window_correct(d, t0, c, wrows, phi, edge):
+    """d[t0:t0 + len(c)] -= c; d[wrows] += phi c[edge] (the block elimination of :class:`Window`)."""
+    k = d.shape[1]
+    for i in range(c.shape[0]):
+        for col in range(k):
+            d[t0 + i, col] -= c[i, col]
+    for p in range(wrows.shape[0]):
+        i = wrows[p]
+        for col in range(k):
+            a = 0.0
+            for e in range(edge.shape[0]):
+                a += phi[p, e] * c[edge[e], col]
+            d[i, col] += a
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def finish_step(d, rows, R, nk, Vbar_inv, VD, rf, hQ, Nh, a0, a1, s, Q, qw):
+    """The vehicles' new state: N d, N' d, N'' d at the contact points; q_f = V_bar^-1 r_f -
+    VD [N d; N' d]; Q = (q_f, h_af, h_vf); the contact DOFs qw (3, C, nc, k) = (N d,
+    N d' + v N' d, N d'' + 2 v N' d' + v^2 N'' d) from N d'' = a0 N d - N h_a, N d' = a1 N d - N h_v."""
+    C, nw = R.shape[0], R.shape[1]
+    nf, k = Q.shape[2], Q.shape[3]
+    nc = nw * nk
+    I = np.empty((3, nc))
+    X = np.empty(2 * nc)
+    for c in range(C):
+        for col in range(k):
+            for w in range(nw):
+                base = (c * nw + w) * 10
+                for o in range(3):
+                    for q in range(nk):
+                        a = 0.0
+                        for b in range(10):
+                            a += R[c, w, o * nk + q, b] * d[rows[base + b], col]
+                        I[o, w * nk + q] = a
+            for i in range(nc):
+                X[i] = I[0, i]
+                X[nc + i] = I[1, i]
+            for f in range(nf):
+                a = 0.0
+                for j in range(nf):
+                    a += Vbar_inv[f, j] * rf[c, j, col]
+                b = 0.0
+                for j in range(2 * nc):
+                    b += VD[f, j] * X[j]
+                Q[0, c, f, col] = a - b
+                Q[1, c, f, col] = hQ[0, c, f, col]
+                Q[2, c, f, col] = hQ[1, c, f, col]
+            for i in range(nc):
+                Nd, dNd, d2Nd = I[0, i], I[1, i], I[2, i]
+                Nha, Nhv, dNhv = Nh[c, i, col], Nh[c, nc + i, col], Nh[c, 2 * nc + i, col]
+                qw[0, c, i, col] = Nd
+                qw[1, c, i, col] = a1 * Nd - Nhv + s * dNd
+                qw[2, c, i, col] = a0 * Nd - Nha + 2 * s * (a1 * dNd - dNhv) + s**2 * d2Nd
+
+
 def compile_all() -> float:
     """Compile (or load from the cache) every kernel on tiny inputs; returns the seconds taken."""
     t0 = time.perf_counter()
     ptr, idx, val = np.zeros(2, dtype=np.int32), np.zeros(0, dtype=np.int32), np.zeros(0)
     cholesky_solve(ptr, idx, val, ptr, idx, val, np.ones(1), np.ones((1, 1)), np.empty((1, 1)))
+    # the coupled step's kernels, with the argument types the step passes (one vehicle, one wheel)
+    i64 = np.zeros(1, dtype=np.int64)
+    R = np.zeros((1, 1, 3, 10))
+    wheel_rows(np.zeros(1), np.zeros(1), 0.0, 0.0, 1.0, np.arange(2.0), np.zeros((4, 30)),
+               np.zeros((1, 1), dtype=np.int64), np.zeros((1, 1, 30)))
+    Q, hQ, Nh, rf = np.zeros((3, 1, 1, 1)), np.zeros((2, 1, 1, 1)), np.zeros((1, 3, 1)), np.zeros((1, 1, 1))
+    rows = np.zeros(10, dtype=np.int64)
+    vehicle_rhs(np.zeros((2, 3)), Q, hQ, np.zeros((3, 1)), 1, rows, R, 1, np.zeros((2, 5)), np.zeros((2, 1)),
+                np.zeros((1, 1)), Nh, rf)
+    scatter_wheels(np.zeros((1, 1)), rows, R, 1, np.zeros((1, 1)), 1.0)
+    window_correct(np.zeros((1, 1)), 0, np.zeros((1, 1)), i64, np.zeros((1, 1)), np.zeros(1, dtype=np.int32))
+    finish_step(np.zeros((1, 1)), rows, R, 1, np.zeros((1, 1)), np.zeros((1, 2)), rf, hQ, Nh, 1.0, 1.0, 0.0, Q,
+                np.zeros((3, 1, 1, 1)))
     return time.perf_counter() - t0
