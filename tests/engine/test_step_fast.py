@@ -156,3 +156,21 @@ def test_superposition_run_equals_its_steps():
     scale = np.abs(V).max()
     assert np.abs(V - Vs).max() <= 1e-12 * scale
     assert np.abs(H - Hs).max() <= 1e-12 * scale
+
+
+def test_compiled_step_equals_the_numpy_step(system, car):
+    """Exact answer: the compiled step (kernels for the wheel rows, the vehicles' right-hand
+    side, the scatters, the window correction and the state update) gives the states of the
+    numpy step to round-off, for one column and for three."""
+    rng = np.random.default_rng(3)
+    for k in (1, 3):
+        fast, ref = train_stepper(system, car, k=k), train_stepper(system, car, k=k)
+        for _ in range(15):
+            g = ground(rng, k)
+            fast.step(*g)
+            ref._step_numpy(*g)
+            for a, b in ((fast.d, ref.d), (fast.dd, ref.dd), (fast.ddd, ref.ddd), (fast.qf, ref.qf),
+                         (fast.qfdd, ref.qfdd)):
+                assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+            for a, b in zip(fast.vehicle_state(), ref.vehicle_state()):
+                assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
