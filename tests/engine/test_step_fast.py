@@ -174,3 +174,30 @@ def test_compiled_step_equals_the_numpy_step(system, car):
                 assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
             for a, b in zip(fast.vehicle_state(), ref.vehicle_state()):
                 assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+
+
+def test_compiled_filter_and_yq_equal_the_numpy_ones():
+    """Exact answer: the compiled step of the 20 Hz force filter with the YQ indices of the
+    filtered forces (``Simulation._filtered_yq``) equals ``ContactForceFilter.step`` and
+    ``safety.wheelset_yq`` bit for bit, unloaded wheels (V <= 0) included; non-finite forces
+    raise as wheelset_yq does."""
+    from types import SimpleNamespace
+
+    from vrbi_ros.engine import safety
+    rng = np.random.default_rng(11)
+    V0, H0 = 60e3 + 5e3 * rng.random((3, 4, 2)), 1e3 * rng.normal(size=(3, 4, 2))
+    fast = SimpleNamespace(force_filter=safety.ContactForceFilter(0.005, 20.0, V0, H0))
+    ref = safety.ContactForceFilter(0.005, 20.0, V0, H0)
+    jumps = 0
+    for i in range(200):
+        V = V0 + 4e4 * rng.normal(size=V0.shape) * (1 + (i % 40 == 0) * 4)      # now and then wheels unload
+        H = H0 + 3e4 * rng.normal(size=H0.shape)
+        Vf, Hf, res = Simulation._filtered_yq(fast, V, H)
+        jumps += int(res.jump.sum())
+        rVf, rHf = ref.step(V, H)
+        want = safety.wheelset_yq(rVf, rHf)
+        for a, b in ((Vf, rVf), (Hf, rHf), *zip(res, want)):
+            assert a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b)
+    assert jumps > 0
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        Simulation._filtered_yq(fast, np.full(V0.shape, np.nan), H0)

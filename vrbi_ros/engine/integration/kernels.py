@@ -251,6 +251,62 @@ def finish_step(d, rows, R, nk, Vbar_inv, VD, rf, hQ, Nh, a0, a1, s, Q, qw):
                 qw[2, c, i, col] = a0 * Nd - Nha + 2 * s * (a1 * dNd - dNhv) + s**2 * d2Nd
 
 
+# ---------------------------------------------------------------- a step's safety indices (studies.simulate)
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def filter_yq(sos, V, H, V0, H0, zv, zh, Vf, Hf, yq, level, syq, jump, limit_safe, limit_derail):
+    """One step of :meth:`~vrbi_ros.engine.safety.ContactForceFilter.step` and
+    :func:`~vrbi_ros.engine.safety.wheelset_yq` of the filtered forces, wheel pairs (left,
+    right) flat: V, H, V0, H0, Vf, Hf, syq (2 m,), zv, zh (sections, 2, 2 m), yq, level, jump
+    (m,).  The same operations in the same order as those (bit-identical results): per
+    section y = b0 x + z0, z0 = b1 x - a1 y + z1, z1 = b2 x - a2 y on x = V - V0, then V0 + x;
+    syq = |H| / V where V > 0 (else inf), yq = syq_L + syq_R over the loaded wheels (2 where a
+    wheel is unloaded: a jump), level 2 / 1 / 0 above limit_derail / limit_safe.  Returns
+    False (leaving the indices unset) if a filtered force is not finite."""
+    ns = sos.shape[0]
+    finite = True
+    for q in range(2):
+        X, X0, Z, F = (V, V0, zv, Vf) if q == 0 else (H, H0, zh, Hf)
+        for e in range(X.shape[0]):
+            x = X[e] - X0[e]
+            for i in range(ns):
+                y = sos[i, 0] * x + Z[i, 0, e]
+                Z[i, 0, e] = sos[i, 1] * x - sos[i, 4] * y + Z[i, 1, e]
+                Z[i, 1, e] = sos[i, 2] * x - sos[i, 5] * y
+                x = y
+            f = x + X0[e]
+            F[e] = f
+            if not np.isfinite(f):
+                finite = False
+    if not finite:
+        return False
+    for w in range(yq.shape[0]):
+        total = 0.0
+        unloaded = False
+        for side in range(2):
+            e = 2 * w + side
+            v = Vf[e]
+            if v > 0.0:
+                r = np.abs(Hf[e]) / v
+                syq[e] = r
+                total = r if side == 0 else total + r
+            else:
+                syq[e] = np.inf
+                unloaded = True
+                if side == 1:
+                    total = total + 0.0
+        jump[w] = unloaded
+        yq[w] = limit_derail if unloaded else total
+        if unloaded or total > limit_derail:
+            level[w] = 2
+        elif total > limit_safe:
+            level[w] = 1
+        else:
+            level[w] = 0
+    return True
+
+
 def compile_all() -> float:
     """Compile (or load from the cache) every kernel on tiny inputs; returns the seconds taken."""
     t0 = time.perf_counter()
@@ -269,4 +325,7 @@ def compile_all() -> float:
     window_correct(np.zeros((1, 1)), 0, np.zeros((1, 1)), i64, np.zeros((1, 1)), np.zeros(1, dtype=np.int32))
     finish_step(np.zeros((1, 1)), rows, R, 1, np.zeros((1, 1)), np.zeros((1, 2)), rf, hQ, Nh, 1.0, 1.0, 0.0, Q,
                 np.zeros((3, 1, 1, 1)))
+    z, f2 = np.zeros((1, 2, 2)), np.zeros(2)
+    filter_yq(np.zeros((1, 6)), f2, f2, f2, f2, z, z.copy(), np.zeros(2), np.zeros(2), np.zeros(1),
+              np.zeros(1, dtype=np.int64), np.zeros(2), np.zeros(1, dtype=np.bool_), 1.5, 2.0)
     return time.perf_counter() - t0

@@ -37,6 +37,7 @@ from ..config import ConfigError, load
 from ..coupling import CoupledStepper, TrackLine, VehicleModel
 from ..excitation import ZONES, start_from_rest, support_motion
 from ..frames import ENGINE_FRAME
+from ..integration import kernels
 from ..motion import GroundMotion, ProcessingConfig, process_record
 from ..track_bridge import TrackBridgeSystem
 from ..track_bridge.config import TrackBridgeConfig
@@ -412,8 +413,11 @@ class Simulation:
         superposition run, whose column 0 carries no ground motion)."""
         V, H = self.contact_forces()
         V0, H0 = V[0], H[0]
-        Vf, Hf = (V0, H0) if initial else self.force_filter.step(V0, H0)
-        res = safety.wheelset_yq(Vf, Hf)
+        if initial or not self.force_filter.enabled:
+            Vf, Hf = (V0, H0) if initial else self.force_filter.step(V0, H0)
+            res = safety.wheelset_yq(Vf, Hf)
+        else:
+            Vf, Hf, res = self._filtered_yq(V0, H0)
         st = self.stepper
         if self.columns != "single":
             acc, disp = np.zeros((len(ZONES), 3)), np.zeros((len(ZONES), 3))
@@ -431,6 +435,24 @@ class Simulation:
                               lat_max, ver_max, kink, regions)
         return StepResult(self.step_index, self.step_index * self.dt, V0, H0,
                           st.wheel_x(st.t), res.yq, res.syq, res.level, bridge, Vf, Hf)
+
+    def _filtered_yq(self, V, H) -> tuple[np.ndarray, np.ndarray, safety.YQResult]:
+        """``force_filter.step(V, H)`` and ``safety.wheelset_yq`` of the filtered forces in one
+        compiled kernel (:func:`~vrbi_ros.engine.integration.kernels.filter_yq`: the same
+        operations, bit-identical results)."""
+        f = self.force_filter
+        shape = f.V0.shape
+        Vf, Hf, syq = np.empty(shape), np.empty(shape), np.empty(shape)
+        yq, level, jump = np.empty(shape[:-1]), np.empty(shape[:-1], dtype=int), np.empty(shape[:-1], dtype=bool)
+        ns = f.sos.shape[0]
+        ok = kernels.filter_yq(f.sos, np.ascontiguousarray(V, dtype=float).reshape(-1),
+                               np.ascontiguousarray(H, dtype=float).reshape(-1), f.V0.reshape(-1), f.H0.reshape(-1),
+                               f._zv.reshape(ns, 2, -1), f._zh.reshape(ns, 2, -1), Vf.reshape(-1), Hf.reshape(-1),
+                               yq.reshape(-1), level.reshape(-1), syq.reshape(-1), jump.reshape(-1),
+                               safety.YQ_SAFE_LIMIT, safety.YQ_DERAILMENT_LIMIT)
+        if not ok:
+            return Vf, Hf, safety.wheelset_yq(Vf, Hf)          # raises: the forces are not finite
+        return Vf, Hf, safety.YQResult(yq, level, syq, jump)
 
     def _output_rows(self) -> "_OutputRows | None":
         """The bridge outputs' rows of the part the stepper steps now (built when it changes),
