@@ -307,6 +307,42 @@ def filter_yq(sos, V, H, V0, H0, zv, zh, Vf, Hf, yq, level, syq, jump, limit_saf
     return True
 
 
+@njit(cache=True, boundscheck=False, nogil=True)
+def contact_forces(Q, qw0, qw1, qw2, free, cdofs, a0, a1, Lq, Lv, La, wf, gravity, F):
+    """The wheel forces F (k, C, m) = q Lq + q' Lv + q'' La + gravity[col] wf of every vehicle
+    (``Car.contact_forces`` of ``CoupledStepper.vehicle_state``): the vehicle's state q
+    (n,) from its free DOFs, q = Q[0], q' = a1 Q[0] - Q[2], q'' = a0 Q[0] - Q[1] (Q (3, C, nf,
+    k)) and its contact DOFs qw0, qw1, qw2 (C, nc, k); each product summed over the DOFs in
+    ascending order."""
+    C, nf, k = Q.shape[1], Q.shape[2], Q.shape[3]
+    n, m = Lq.shape[0], Lq.shape[1]
+    q = np.empty(n)
+    qd = np.empty(n)
+    qdd = np.empty(n)
+    for col in range(k):
+        for c in range(C):
+            for f in range(nf):
+                x = Q[0, c, f, col]
+                d = free[f]
+                q[d] = x
+                qd[d] = a1 * x - Q[2, c, f, col]
+                qdd[d] = a0 * x - Q[1, c, f, col]
+            for i in range(cdofs.shape[0]):
+                d = cdofs[i]
+                q[d] = qw0[c, i, col]
+                qd[d] = qw1[c, i, col]
+                qdd[d] = qw2[c, i, col]
+            for o in range(m):
+                sq = 0.0
+                sv = 0.0
+                sa = 0.0
+                for d in range(n):
+                    sq += q[d] * Lq[d, o]
+                    sv += qd[d] * Lv[d, o]
+                    sa += qdd[d] * La[d, o]
+                F[col, c, o] = sq + sv + sa + gravity[col] * wf[o]
+
+
 def compile_all() -> float:
     """Compile (or load from the cache) every kernel on tiny inputs; returns the seconds taken."""
     t0 = time.perf_counter()
@@ -328,4 +364,7 @@ def compile_all() -> float:
     z, f2 = np.zeros((1, 2, 2)), np.zeros(2)
     filter_yq(np.zeros((1, 6)), f2, f2, f2, f2, z, z.copy(), np.zeros(2), np.zeros(2), np.zeros(1),
               np.zeros(1, dtype=np.int64), np.zeros(2), np.zeros(1, dtype=np.bool_), 1.5, 2.0)
+    ix = np.zeros(1, dtype=np.int64)
+    contact_forces(Q, np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), ix, ix, 1.0, 1.0,
+                   np.zeros((2, 1)), np.zeros((2, 1)), np.zeros((2, 1)), np.zeros(1), np.ones(1), np.zeros((1, 1, 1)))
     return time.perf_counter() - t0

@@ -508,8 +508,15 @@ class Simulation:
 
         The car's wheelset equations include its weight; a column whose gravity factor is
         g_k carries g_k times it (0 for the ground-motion columns of a superposition run)."""
-        q, qd, qdd = self.stepper.vehicle_state()
-        return self.car.contact_forces(q, qd, qdd, gravity=self.stepper.gravity[:, None])
+        st, car = self.stepper, self.car
+        a0, a1 = st.coef.a[:2]
+        F = np.empty((st.k, st.n_vehicles, car._weight_forces.size))
+        qw = [np.ascontiguousarray(x) for x in st._qw]
+        kernels.contact_forces(st._Q, *qw, np.ascontiguousarray(st.free, dtype=np.int64),
+                               np.ascontiguousarray(st.cdofs, dtype=np.int64), a0, a1, *car._force_maps,
+                               car._weight_forces, np.ascontiguousarray(st.gravity, dtype=float), F)
+        F = F.reshape(F.shape[:-1] + (2, 4, 2))                 # as Car.contact_forces of vehicle_state
+        return F[..., 0, :, :], F[..., 1, :, :]
 
     def initial_result(self) -> StepResult:
         """The state at t = 0 (static equilibrium) in the form of a step result."""
