@@ -539,34 +539,29 @@ class CoupledStepper:
         if key == self._pattern_key:
             return self._pattern_cache
         inv, part = self.inverse, self._part
-        nW = self.n_vehicles * self.nw
-        el = self.line.element_contact_dofs[e]                              # (C, nw, 10), -1 fixed
-        live = el >= 0
-        if live.all():
-            rows, mask = part.index[el].ravel(), None
-            ordered = np.sort(e.ravel())
-            unique = bool((ordered[1:] - ordered[:-1] >= 2).all())           # no two wheels share a node
-        else:
-            rows = np.where(live, part.index[np.where(live, el, 0)], 0).ravel()
-            mask, unique = live[:, :, None, :].astype(float), False
-        # K_bar^-1[DOFs of wheel j, DOFs of wheel i] = blocks[band + e_i - e_j, e_j]
-        ej = e.ravel() - inv.elements[0]
-        delta = ej[None, :] - ej[:, None]                                    # (j, i): e_i - e_j
-        slot = np.where(np.abs(delta) <= inv.band, delta + inv.band, 2 * inv.band + 1)
-        n_el = inv.significant.shape[1]
-        coupled = inv.significant.take(slot * n_el + ej[:, None])
-        coupled = coupled.reshape(nW, self.n_vehicles, self.nw).any(axis=2)                  # (j, vehicle)
+        C, nw = self.n_vehicles, self.nw
+        nW = C * nw
+        if getattr(self, "_ecd", None) is None:
+            self._ecd = np.ascontiguousarray(self.line.element_contact_dofs, dtype=np.int64)   # (n_el, 10), -1 fixed
+        e = np.ascontiguousarray(e, dtype=np.int64)
+        rows, live = np.empty(nW * 10, dtype=np.int64), np.empty(nW * 10, dtype=bool)
+        slot, coupled = np.empty((nW, nW), dtype=np.int64), np.empty((nW, C), dtype=bool)
+        # K_bar^-1[DOFs of wheel j, DOFs of wheel i] = blocks[band + e_i - e_j, e_j] (slot: band + e_i - e_j)
+        all_live, unique = kernels.pattern_rows(e, self._ecd, part.index, int(inv.elements[0]), int(inv.band),
+                                                inv.significant, rows, live, slot, coupled)
+        mask = None if all_live else live.reshape(C, nw, 1, 10).astype(float)
         ckey = coupled.tobytes()
         if ckey != self._coupling_key:
             self._coupling, self._coupling_key = self._couple(coupled), ckey
         cp = self._coupling
-        d = np.where(cp.padding, 2 * inv.band + 1, slot.take(cp.pairs))       # (j, slot w): the block's delta
-        block = d * n_el + ej[:, None]                                         # (j, slot w) into the blocks
+        block = np.empty(cp.pairs.shape, dtype=np.int64)                        # (j, slot w) into the blocks
+        kernels.pattern_blocks(e, int(inv.elements[0]), int(inv.band), inv.significant.shape[1], slot,
+                               cp.pairs, cp.padding, block)
         window = self._pattern_cache.window if self._pattern_key is not None else None
-        first, last = (rows.min(), rows.max()) if mask is None else (rows[live.ravel()].min(), rows[live.ravel()].max())
+        first, last = (rows.min(), rows.max()) if mask is None else (rows[live].min(), rows[live].max())
         if window is None or not window.t0 <= first <= last < window.t1:
             window = part.window(first, last)
-        window_rows = None if window is None else np.where(live.ravel(), rows - window.t0, 0)
+        window_rows = None if window is None else np.where(live, rows - window.t0, 0)
         self._pattern_cache = _Pattern(rows, np.concatenate([rows + part.n, rows + 2 * part.n]), unique, mask,
                                        cp, block, window, window_rows)
         self._pattern_key = key

@@ -251,6 +251,66 @@ def finish_step(d, rows, R, nk, Vbar_inv, VD, rf, hQ, Nh, a0, a1, s, Q, qw):
                 qw[2, c, i, col] = a0 * Nd - Nha + 2 * s * (a1 * dNd - dNhv) + s**2 * d2Nd
 
 
+@njit(cache=True, boundscheck=False, nogil=True)
+def pattern_rows(e, ecd, index, e0, band, significant, rows, live, slot, coupled):
+    """The element pattern of wheel elements e (C, nw) (``CoupledStepper._pattern``): rows
+    (C nw 10,) the part's rows ``index[ecd[e]]`` of every wheel's contact DOFs (0 where fixed,
+    live False); slot (C nw, C nw) = e_i - e_j + band for the wheel pairs (j, i) within the
+    inverse's band, else 2 band + 1 (the zero blocks); coupled (C nw, C) whether a wheel of
+    vehicle v holds a significant block with wheel j (significant[slot, e_j - e0]).  Returns
+    (every DOF free, no two wheels share a node: their elements differ by 2 or more)."""
+    C, nw = e.shape
+    nW = C * nw
+    all_live = True
+    for c in range(C):
+        for w in range(nw):
+            j = c * nw + w
+            for b in range(10):
+                dof = ecd[e[c, w], b]
+                if dof >= 0:
+                    rows[j * 10 + b] = index[dof]
+                    live[j * 10 + b] = True
+                else:
+                    rows[j * 10 + b] = 0
+                    live[j * 10 + b] = False
+                    all_live = False
+    unique = False
+    if all_live:
+        ordered = np.sort(e.ravel())
+        unique = True
+        for i in range(nW - 1):
+            if ordered[i + 1] - ordered[i] < 2:
+                unique = False
+    zero = 2 * band + 1
+    for j in range(nW):
+        ej = e[j // nw, j % nw] - e0
+        for v in range(C):
+            any_ = False
+            for w in range(nw):
+                i = v * nw + w
+                delta = e[v, w] - e0 - ej
+                sl = delta + band if -band <= delta <= band else zero
+                slot[j, i] = sl
+                if significant[sl, ej]:
+                    any_ = True
+            coupled[j, v] = any_
+    return all_live, unique
+
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def pattern_blocks(e, e0, band, n_el, slot, pairs, padding, block):
+    """block (C nw, P) = (2 band + 1 if padding else slot.flat[pairs]) n_el + e_j - e0: the
+    inverse's (flat) block of every coupled wheel pair (``CoupledStepper._pattern``)."""
+    nw = e.shape[1]
+    nW = slot.shape[0]
+    for j in range(block.shape[0]):
+        ej = e[j // nw, j % nw] - e0
+        for s in range(block.shape[1]):
+            p = pairs[j, s]
+            d = 2 * band + 1 if padding[j, s] else slot[p // nW, p % nW]
+            block[j, s] = d * n_el + ej
+
+
 # ---------------------------------------------------------------- a step's safety indices (studies.simulate)
 
 
@@ -367,4 +427,9 @@ def compile_all() -> float:
     ix = np.zeros(1, dtype=np.int64)
     contact_forces(Q, np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), ix, ix, 1.0, 1.0,
                    np.zeros((2, 1)), np.zeros((2, 1)), np.zeros((2, 1)), np.zeros(1), np.ones(1), np.zeros((1, 1, 1)))
+    e2 = np.zeros((1, 1), dtype=np.int64)
+    pattern_rows(e2, np.zeros((1, 10), dtype=np.int64), np.zeros(1, dtype=np.int64), 0, 0, np.zeros((2, 1), dtype=np.bool_),
+                 np.zeros(10, dtype=np.int64), np.zeros(10, dtype=np.bool_), np.zeros((1, 1), dtype=np.int64),
+                 np.zeros((1, 1), dtype=np.bool_))
+    pattern_blocks(e2, 0, 0, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_), e2.copy())
     return time.perf_counter() - t0
