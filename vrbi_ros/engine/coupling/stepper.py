@@ -760,11 +760,29 @@ class CoupledStepper:
         the rows each vehicle needs, times that vehicle's W (one product per vehicle)."""
         nW, nk, cp = N.shape[0] * N.shape[1], self.nk, pat.coupling
         if pat.columns is None:
-            block = pat.block[:, None, :] * 10 + np.arange(10)[:, None]
-            pat.columns = self.inverse.blocks.reshape(-1, 10).take(block.reshape(nW, -1), axis=0).reshape(nW, 10, -1)
+            pat.columns = self._gather_columns(pat)
         Y = N.reshape(nW, nk, 10) @ pat.columns                              # (C nw, nk, P1 nw 10)
         Y = Y.reshape(nW, nk, -1, W.shape[1])[cp.pair_wheel, :, cp.pair_slot]  # (C, P2, nk, nw 10)
         return Y.reshape(W.shape[0], -1, W.shape[1]) @ W
+
+    def _gather_columns(self, pat: _Pattern) -> np.ndarray:
+        """The inverse blocks ``pat.block`` (C nw, P1 nw) of a pattern gathered (its
+        :attr:`_Pattern.columns`, (C nw, 10, P1 nw 10)).  The pattern takes over the array of
+        the pattern gathered before when the shapes fit (that one gives it up), and only the
+        blocks that changed are written into it (the pairs of wheels that stayed on their
+        elements keep theirs; :func:`~.kernels.gather_blocks`): the same values as a full gather."""
+        inv, block = self.inverse, pat.block
+        prev = getattr(self, "_gathered", None)
+        if prev is None or prev[0].block.shape != block.shape or prev[1] is not inv or prev[0].columns is None:
+            columns, prev_block, fresh = np.empty((block.shape[0], 10, block.shape[1] * 10)), block, True
+        else:
+            owner = prev[0]
+            columns, prev_block, fresh = owner.columns, owner.block, False
+            owner.columns = None
+        kernels.gather_blocks(inv.blocks.reshape(-1, 10, 10), inv.significant.reshape(-1), block, prev_block,
+                              columns, fresh)
+        self._gathered = (pat, inv)
+        return columns
 
     def _interface_matrix(self, pat: _Pattern, W: np.ndarray, N: np.ndarray) -> np.ndarray:
         """I + W^T K_bar^-1 U in LAPACK's banded storage for dgbsv: ab[kl + ku + r - c, c]

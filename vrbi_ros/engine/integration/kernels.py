@@ -311,6 +311,28 @@ def pattern_blocks(e, e0, band, n_el, slot, pairs, padding, block):
             block[j, s] = d * n_el + ej
 
 
+@njit(cache=True, boundscheck=False, nogil=True)
+def gather_blocks(blocks, significant, block, prev, columns, fresh):
+    """columns[j, :, 10 s:10 s + 10] = blocks[block[j, s]] (blocks (n, 10, 10), columns (C nw,
+    10, P 10)): the inverse blocks of a new element pattern.  Unless ``fresh``, ``columns``
+    holds those of the pattern ``prev`` (same shape as ``block``), and only the blocks whose
+    index changed are written; a block that is not ``significant`` (flat) is all zero and
+    written as zeros (and not at all if it replaces another zero block)."""
+    for j in range(block.shape[0]):
+        for s in range(block.shape[1]):
+            b = block[j, s]
+            if not fresh and b == prev[j, s]:
+                continue
+            if significant[b]:
+                for a in range(10):
+                    for c in range(10):
+                        columns[j, a, 10 * s + c] = blocks[b, a, c]
+            elif fresh or significant[prev[j, s]]:
+                for a in range(10):
+                    for c in range(10):
+                        columns[j, a, 10 * s + c] = 0.0
+
+
 # ---------------------------------------------------------------- a step's safety indices (studies.simulate)
 
 
@@ -432,4 +454,5 @@ def compile_all() -> float:
                  np.zeros(10, dtype=np.int64), np.zeros(10, dtype=np.bool_), np.zeros((1, 1), dtype=np.int64),
                  np.zeros((1, 1), dtype=np.bool_))
     pattern_blocks(e2, 0, 0, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_), e2.copy())
+    gather_blocks(np.zeros((1, 10, 10)), np.zeros(1, dtype=np.bool_), e2, e2, np.zeros((1, 10, 10)), True)
     return time.perf_counter() - t0
