@@ -425,6 +425,45 @@ def contact_forces(Q, qw0, qw1, qw2, free, cdofs, a0, a1, Lq, Lv, La, wf, gravit
                 F[col, c, o] = sq + sv + sa + gravity[col] * wf[o]
 
 
+
+@njit(cache=True, boundscheck=False, nogil=True)
+def bridge_outputs(state, n, a0, mid_pos, mid_rows, kink_rows, indptr, indices, data, sub, nb, bounds,
+                   md, ma, kink, regions):
+    """The bridge outputs of state column 0 (``_OutputRows.outputs``), the same operations in
+    the same order (bit-identical): d = state[:n, 0] with d[n] = 0 (a DOF outside the part),
+    md[mid_pos] = d[mid_rows], ma[mid_pos] = a0 d - h_a (0 outside), the kink (2, 2) as the
+    differences of the kink rows' pairs, and the ballast's |B d - sub| (B CSR (2 nb, n), each
+    row summed in the stored order from 0, as scipy's product does; sub (2 nb,)) maximised
+    over each region's rows [bounds[r, 0], bounds[r, 1]) (lateral, vertical; 0 if empty)."""
+    for i in range(md.shape[0]):
+        md[i] = 0.0
+        ma[i] = 0.0
+    for p in range(mid_pos.shape[0]):
+        r = mid_rows[p]
+        if r < n:
+            x = state[r, 0]
+            md[mid_pos[p]] = x
+            ma[mid_pos[p]] = a0 * x - state[n + r, 0]
+    for p in range(kink.shape[0]):
+        for q in range(kink.shape[1]):
+            i = 4 * p + 2 * q
+            r0, r1 = kink_rows[i], kink_rows[i + 1]
+            x0 = state[r0, 0] if r0 < n else 0.0
+            x1 = state[r1, 0] if r1 < n else 0.0
+            kink[p, q] = x0 - x1
+    for r in range(bounds.shape[0]):
+        for side in range(2):
+            m = 0.0
+            for i in range(side * nb + bounds[r, 0], side * nb + bounds[r, 1]):
+                acc = 0.0
+                for jj in range(indptr[i], indptr[i + 1]):
+                    acc += data[jj] * state[indices[jj], 0]
+                v = np.abs(acc - sub[i])
+                if v > m or v != v:                  # NaN propagates as in numpy's max
+                    m = v
+            regions[r, side] = m
+
+
 def compile_all() -> float:
     """Compile (or load from the cache) every kernel on tiny inputs; returns the seconds taken."""
     t0 = time.perf_counter()
@@ -455,4 +494,8 @@ def compile_all() -> float:
                  np.zeros((1, 1), dtype=np.bool_))
     pattern_blocks(e2, 0, 0, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_), e2.copy())
     gather_blocks(np.zeros((1, 10, 10)), np.zeros(1, dtype=np.bool_), e2, e2, np.zeros((1, 10, 10)), True)
+    i32 = np.zeros(2, dtype=np.int32)
+    bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(4, dtype=np.int64), i32, i32[:1], np.zeros(1),
+                   np.zeros(2), 1, np.zeros((1, 2), dtype=np.int64), np.zeros(4), np.zeros(4), np.zeros((2, 2)),
+                   np.zeros((1, 2)))
     return time.perf_counter() - t0

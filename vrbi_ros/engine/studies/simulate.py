@@ -737,30 +737,19 @@ class _OutputRows:
     def outputs(self, st, disp):
         """Midspan displacement and acceleration (4,), the ballast's maxima (lateral, vertical),
         by region (3, 2), and the abutment kink (2, 2) of state column 0."""
-        state = st._state()
-        n = self.n
-        d = np.empty(n + 1)
-        d[:n] = state[:n, 0]
-        d[n] = 0.0
-        md, ma = np.zeros(4), np.zeros(4)
-        rows = self.mid_rows
-        md[self.mid_valid] = d[rows]
-        h_a = state[n:2 * n, 0][np.minimum(rows, n - 1)]
-        ma[self.mid_valid] = np.where(rows < n, self.a0 * d[rows] - h_a, 0.0)      # d'' = a0 d - h_a
-        k = d[self.kink_rows]
-        kink = np.array([[k[0] - k[1], k[2] - k[3]], [k[4] - k[5], k[6] - k[7]]])
+        n, nb = self.n, self.nb
         ug = np.asarray(disp, dtype=float)
         if ug.shape[0] == 3 and ug.shape[:2] != (len(ZONES), 3):         # uniform: the ground's own
-            g = np.concatenate([ug[2:3], ug[1:2]])
-            rel = self.B @ d[:n]
-            rel[:self.nb] -= g[0]
-            rel[self.nb:] -= g[1]
+            sub = np.empty(2 * nb)
+            sub[:nb], sub[nb:] = ug[2], ug[1]
         else:
-            rel = self.B @ d[:n] - self.S @ self.zoned(ug)
-        rel = np.abs(rel)
-        nb = self.nb
-        regions = np.array([[rel[a:b].max(initial=0.0), rel[nb + a:nb + b].max(initial=0.0)]
-                            for a, b in self.bounds])
+            sub = self.S @ self.zoned(ug)
+        if not hasattr(self, "_mid_pos"):
+            self._mid_pos = np.flatnonzero(self.mid_valid)
+            self._bounds = np.array(self.bounds, dtype=np.int64).reshape(-1, 2)
+        md, ma, kink, regions = np.empty(4), np.empty(4), np.empty((2, 2)), np.empty((len(self.bounds), 2))
+        kernels.bridge_outputs(st._state(), n, self.a0, self._mid_pos, self.mid_rows, self.kink_rows, self.B.indptr,
+                               self.B.indices, self.B.data, sub, nb, self._bounds, md, ma, kink, regions)
         lat_max, ver_max = regions.max(axis=0)
         return md, ma, float(lat_max), float(ver_max), regions, kink
 
