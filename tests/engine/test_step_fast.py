@@ -201,3 +201,29 @@ def test_compiled_filter_and_yq_equal_the_numpy_ones():
     assert jumps > 0
     with pytest.raises(ValueError, match="NaN or infinite"):
         Simulation._filtered_yq(fast, np.full(V0.shape, np.nan), H0)
+
+
+@pytest.mark.parametrize("direction", ["lateral", "bidirectional"])
+def test_compiled_bridge_outputs_equal_the_full_size_formulas(direction):
+    """Exact answer: a step's bridge outputs from the stepped part's rows (the compiled
+    ``_OutputRows.outputs``) equal the system's midspan_response, ballast_relative_displacement
+    and abutment_kink on the full-size state bit for bit, over 40 steps of a record."""
+    sc = load_scenario("resting_car").with_overrides(direction=direction, duration_s=0.5)
+    sim = Simulation(sc)
+    assert sim._output_rows() is not None
+    sys_ = sim.system
+    for _ in range(40):
+        b = sim.step().bridge
+        acc, _, disp = sim.zone_sample(sim.step_index)
+        st = sim.stepper
+        d0 = st.d[:, 0]
+        md, ma = sys_.midspan_response(d0, st.ddd[:, 0])
+        lat, ver = np.abs(sys_.ballast_relative_displacement(d0, np.asarray(disp, dtype=float)))
+        regions = np.array([[lat[m].max(initial=0.0), ver[m].max(initial=0.0)] for m in sim._region_masks])
+        want = (md[:3], ma[:3] + sys_.midspan_quasi_static(acc), md[3], ma[3], lat.max(), ver.max(),
+                sys_.abutment_kink(d0), regions)
+        got = (b.midspan_displacement, b.midspan_acceleration, b.midspan_torsion, b.midspan_torsion_acceleration,
+               b.ballast_lateral, b.ballast_vertical, b.abutment_kink, b.ballast_by_region)
+        for x, y in zip(got, want):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+    assert np.abs(sim.stepper.d).max() > 0
