@@ -790,9 +790,8 @@ class CoupledStepper:
         dgbsv's workspace)."""
         cp, n = pat.coupling, W.shape[0] * W.shape[2]
         ld = 2 * cp.kl + cp.ku + 1
-        ab = np.zeros(ld * n + 1)                                            # + the padding pairs' trash entry
-        ab[cp.positions] = self._interface_blocks(pat, W, N).ravel()
-        ab[cp.diagonal] += 1.0
+        ab = np.empty(ld * n + 1)                                            # + the padding pairs' trash entry
+        kernels.banded_assemble(self._interface_blocks(pat, W, N).reshape(-1), cp.positions, cp.diagonal, ab)
         return ab[:-1].reshape(n, ld).T
 
     def _solve_interface(self, pat: _Pattern, ab: np.ndarray, Wz: np.ndarray) -> np.ndarray:

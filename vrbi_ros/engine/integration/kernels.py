@@ -333,6 +333,18 @@ def gather_blocks(blocks, significant, block, prev, columns, fresh):
                         columns[j, a, 10 * s + c] = 0.0
 
 
+@njit(cache=True, boundscheck=False, nogil=True)
+def banded_assemble(values, positions, diagonal, ab):
+    """ab = 0; ab[positions] = values (flat; later positions win, as numpy's assignment);
+    ab[diagonal] += 1: the interface matrix in LAPACK's banded storage."""
+    for i in range(ab.shape[0]):
+        ab[i] = 0.0
+    for i in range(positions.shape[0]):
+        ab[positions[i]] = values[i]
+    for i in range(diagonal.shape[0]):
+        ab[diagonal[i]] += 1.0
+
+
 # ---------------------------------------------------------------- a step's safety indices (studies.simulate)
 
 
@@ -498,4 +510,5 @@ def compile_all() -> float:
     bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(4, dtype=np.int64), i32, i32[:1], np.zeros(1),
                    np.zeros(2), 1, np.zeros((1, 2), dtype=np.int64), np.zeros(4), np.zeros(4), np.zeros((2, 2)),
                    np.zeros((1, 2)))
+    banded_assemble(np.zeros(1), i64, i64, np.zeros(2))
     return time.perf_counter() - t0
