@@ -507,7 +507,7 @@ def compile_all() -> float:
     pattern_blocks(e2, 0, 0, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_), e2.copy())
     gather_blocks(np.zeros((1, 10, 10)), np.zeros(1, dtype=np.bool_), e2, e2, np.zeros((1, 10, 10)), True)
     i32 = np.zeros(2, dtype=np.int32)
-    bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(4, dtype=np.int64), i32, i32[:1], np.zeros(1),
+    bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(8, dtype=np.int64), i32, i32[:1], np.zeros(1),
                    np.zeros(2), 1, np.zeros((1, 2), dtype=np.int64), np.zeros(4), np.zeros(4), np.zeros((2, 2)),
                    np.zeros((1, 2)))
     banded_assemble(np.zeros(1), i64, i64, np.zeros(2))
