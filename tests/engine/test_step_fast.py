@@ -156,3 +156,74 @@ def test_superposition_run_equals_its_steps():
     scale = np.abs(V).max()
     assert np.abs(V - Vs).max() <= 1e-12 * scale
     assert np.abs(H - Hs).max() <= 1e-12 * scale
+
+
+def test_compiled_step_equals_the_numpy_step(system, car):
+    """Exact answer: the compiled step (kernels for the wheel rows, the vehicles' right-hand
+    side, the scatters, the window correction and the state update) gives the states of the
+    numpy step to round-off, for one column and for three."""
+    rng = np.random.default_rng(3)
+    for k in (1, 3):
+        fast, ref = train_stepper(system, car, k=k), train_stepper(system, car, k=k)
+        for _ in range(15):
+            g = ground(rng, k)
+            fast.step(*g)
+            ref._step_numpy(*g)
+            for a, b in ((fast.d, ref.d), (fast.dd, ref.dd), (fast.ddd, ref.ddd), (fast.qf, ref.qf),
+                         (fast.qfdd, ref.qfdd)):
+                assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+            for a, b in zip(fast.vehicle_state(), ref.vehicle_state()):
+                assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+
+
+def test_compiled_filter_and_yq_equal_the_numpy_ones():
+    """Exact answer: the compiled step of the 20 Hz force filter with the YQ indices of the
+    filtered forces (``Simulation._filtered_yq``) equals ``ContactForceFilter.step`` and
+    ``safety.wheelset_yq`` bit for bit, unloaded wheels (V <= 0) included; non-finite forces
+    raise as wheelset_yq does."""
+    from types import SimpleNamespace
+
+    from vrbi_ros.engine import safety
+    rng = np.random.default_rng(11)
+    V0, H0 = 60e3 + 5e3 * rng.random((3, 4, 2)), 1e3 * rng.normal(size=(3, 4, 2))
+    fast = SimpleNamespace(force_filter=safety.ContactForceFilter(0.005, 20.0, V0, H0))
+    ref = safety.ContactForceFilter(0.005, 20.0, V0, H0)
+    jumps = 0
+    for i in range(200):
+        V = V0 + 4e4 * rng.normal(size=V0.shape) * (1 + (i % 40 == 0) * 4)      # now and then wheels unload
+        H = H0 + 3e4 * rng.normal(size=H0.shape)
+        Vf, Hf, res = Simulation._filtered_yq(fast, V, H)
+        jumps += int(res.jump.sum())
+        rVf, rHf = ref.step(V, H)
+        want = safety.wheelset_yq(rVf, rHf)
+        for a, b in ((Vf, rVf), (Hf, rHf), *zip(res, want)):
+            assert a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b)
+    assert jumps > 0
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        Simulation._filtered_yq(fast, np.full(V0.shape, np.nan), H0)
+
+
+@pytest.mark.parametrize("direction", ["lateral", "bidirectional"])
+def test_compiled_bridge_outputs_equal_the_full_size_formulas(direction):
+    """Exact answer: a step's bridge outputs from the stepped part's rows (the compiled
+    ``_OutputRows.outputs``) equal the system's midspan_response, ballast_relative_displacement
+    and abutment_kink on the full-size state bit for bit, over 40 steps of a record."""
+    sc = load_scenario("resting_car").with_overrides(direction=direction, duration_s=0.5)
+    sim = Simulation(sc)
+    assert sim._output_rows() is not None
+    sys_ = sim.system
+    for _ in range(40):
+        b = sim.step().bridge
+        acc, _, disp = sim.zone_sample(sim.step_index)
+        st = sim.stepper
+        d0 = st.d[:, 0]
+        md, ma = sys_.midspan_response(d0, st.ddd[:, 0])
+        lat, ver = np.abs(sys_.ballast_relative_displacement(d0, np.asarray(disp, dtype=float)))
+        regions = np.array([[lat[m].max(initial=0.0), ver[m].max(initial=0.0)] for m in sim._region_masks])
+        want = (md[:3], ma[:3] + sys_.midspan_quasi_static(acc), md[3], ma[3], lat.max(), ver.max(),
+                sys_.abutment_kink(d0), regions)
+        got = (b.midspan_displacement, b.midspan_acceleration, b.midspan_torsion, b.midspan_torsion_acceleration,
+               b.ballast_lateral, b.ballast_vertical, b.abutment_kink, b.ballast_by_region)
+        for x, y in zip(got, want):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+    assert np.abs(sim.stepper.d).max() > 0

@@ -30,12 +30,14 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 
 from .. import criteria, numbering, safety
 from ..config import ConfigError, load
 from ..coupling import CoupledStepper, TrackLine, VehicleModel
 from ..excitation import ZONES, start_from_rest, support_motion
 from ..frames import ENGINE_FRAME
+from ..integration import kernels
 from ..motion import GroundMotion, ProcessingConfig, process_record
 from ..track_bridge import TrackBridgeSystem
 from ..track_bridge.config import TrackBridgeConfig
@@ -472,20 +474,55 @@ class Simulation:
         superposition run, whose column 0 carries no ground motion)."""
         V, H = self.contact_forces()
         V0, H0 = V[0], H[0]
-        Vf, Hf = (V0, H0) if initial else self.force_filter.step(V0, H0)
-        res = safety.wheelset_yq(Vf, Hf)
+        if initial or not self.force_filter.enabled:
+            Vf, Hf = (V0, H0) if initial else self.force_filter.step(V0, H0)
+            res = safety.wheelset_yq(Vf, Hf)
+        else:
+            Vf, Hf, res = self._filtered_yq(V0, H0)
         st = self.stepper
         if self.columns != "single":
             acc, disp = np.zeros((len(ZONES), 3)), np.zeros((len(ZONES), 3))
         sys_ = self.system
-        d0 = st.d[:, 0]
-        md, ma = sys_.midspan_response(d0, st.ddd[:, 0])
-        lat, ver = np.abs(sys_.ballast_relative_displacement(d0, np.asarray(disp, dtype=float)))
-        regions = np.array([[lat[m].max(initial=0.0), ver[m].max(initial=0.0)] for m in self._region_masks])
+        rows = self._output_rows()
+        if rows is None:                                   # the general path: full-size state copies
+            d0 = st.d[:, 0]
+            md, ma = sys_.midspan_response(d0, st.ddd[:, 0])
+            lat, ver = np.abs(sys_.ballast_relative_displacement(d0, np.asarray(disp, dtype=float)))
+            regions = np.array([[lat[m].max(initial=0.0), ver[m].max(initial=0.0)] for m in self._region_masks])
+            lat_max, ver_max, kink = float(lat.max()), float(ver.max()), sys_.abutment_kink(d0)
+        else:
+            md, ma, lat_max, ver_max, regions, kink = rows.outputs(st, disp)
         bridge = BridgeSample(md[:3], ma[:3] + sys_.midspan_quasi_static(acc), float(md[3]), float(ma[3]),
-                              float(lat.max()), float(ver.max()), sys_.abutment_kink(d0), regions)
+                              lat_max, ver_max, kink, regions)
         return StepResult(self.step_index, self.step_index * self.dt, V0, H0,
                           st.wheel_x(st.t), res.yq, res.syq, res.level, bridge, Vf, Hf)
+
+    def _filtered_yq(self, V, H) -> tuple[np.ndarray, np.ndarray, safety.YQResult]:
+        """``force_filter.step(V, H)`` and ``safety.wheelset_yq`` of the filtered forces in one
+        compiled kernel (:func:`~vrbi_ros.engine.integration.kernels.filter_yq`: the same
+        operations, bit-identical results)."""
+        f = self.force_filter
+        shape = f.V0.shape
+        Vf, Hf, syq = np.empty(shape), np.empty(shape), np.empty(shape)
+        yq, level, jump = np.empty(shape[:-1]), np.empty(shape[:-1], dtype=int), np.empty(shape[:-1], dtype=bool)
+        ns = f.sos.shape[0]
+        ok = kernels.filter_yq(f.sos, np.ascontiguousarray(V, dtype=float).reshape(-1),
+                               np.ascontiguousarray(H, dtype=float).reshape(-1), f.V0.reshape(-1), f.H0.reshape(-1),
+                               f._zv.reshape(ns, 2, -1), f._zh.reshape(ns, 2, -1), Vf.reshape(-1), Hf.reshape(-1),
+                               yq.reshape(-1), level.reshape(-1), syq.reshape(-1), jump.reshape(-1),
+                               safety.YQ_SAFE_LIMIT, safety.YQ_DERAILMENT_LIMIT)
+        if not ok:
+            return Vf, Hf, safety.wheelset_yq(Vf, Hf)          # raises: the forces are not finite
+        return Vf, Hf, safety.YQResult(yq, level, syq, jump)
+
+    def _output_rows(self) -> "_OutputRows | None":
+        """The bridge outputs' rows of the part the stepper steps now (built when it changes),
+        or None where they cannot be (a system without ballast rows)."""
+        part = self.stepper._part
+        cached = getattr(self, "_output_rows_cache", None)
+        if cached is None or cached.part is not part:
+            cached = self._output_rows_cache = _OutputRows.build(self.system, part, self.stepper.coef.a[0])
+        return cached if cached.ok else None
 
     def disturb_vehicles(self, velocity) -> None:
         """Add ``velocity`` (broadcast to (cars, 15): car body and bogies' v, w, theta, phi, psi
@@ -532,8 +569,15 @@ class Simulation:
 
         The car's wheelset equations include its weight; a column whose gravity factor is
         g_k carries g_k times it (0 for the ground-motion columns of a superposition run)."""
-        q, qd, qdd = self.stepper.vehicle_state()
-        return self.car.contact_forces(q, qd, qdd, gravity=self.stepper.gravity[:, None])
+        st, car = self.stepper, self.car
+        a0, a1 = st.coef.a[:2]
+        F = np.empty((st.k, st.n_vehicles, car._weight_forces.size))
+        qw = [np.ascontiguousarray(x) for x in st._qw]
+        kernels.contact_forces(st._Q, *qw, np.ascontiguousarray(st.free, dtype=np.int64),
+                               np.ascontiguousarray(st.cdofs, dtype=np.int64), a0, a1, *car._force_maps,
+                               car._weight_forces, np.ascontiguousarray(st.gravity, dtype=float), F)
+        F = F.reshape(F.shape[:-1] + (2, 4, 2))                 # as Car.contact_forces of vehicle_state
+        return F[..., 0, :, :], F[..., 1, :, :]
 
     def initial_result(self) -> StepResult:
         """The state at t = 0 (static equilibrium) in the form of a step result."""
@@ -702,6 +746,85 @@ class Simulation:
                 first = i + 1
         self.save_setup()
         return np.arange(n) * self.dt, V, H
+
+
+class _OutputRows:
+    """The bridge outputs of state column 0 (:class:`BridgeSample`) from the stepped part's
+    state, on the rows they need only (no full-size copies of d and d''): the midspan and
+    abutment-kink DOFs gathered from the part (a DOF outside it is at rest, 0), the ballast's
+    rail-minus-support rows restricted to the part's columns (the columns left out multiply
+    exact zeros) and grouped by region.  The same arithmetic as
+    :meth:`~vrbi_ros.engine.track_bridge.system.TrackBridgeSystem.midspan_response`,
+    ``ballast_relative_displacement`` and ``abutment_kink`` on the full-size state, so the same
+    values (bit for bit: each row sums the same products in the same order)."""
+
+    ok = False
+
+    @classmethod
+    def build(cls, system, part, a0: float) -> "_OutputRows":
+        self = cls()
+        self.part = part
+        nb = system.ballast_lateral.shape[0]
+        try:
+            mid = np.asarray(system._midspan_idx)
+            kink_nodes = system._kink_nodes
+        except AttributeError:
+            return self
+        if nb == 0 or not hasattr(system, "ballast_lateral_support"):
+            return self
+        from ..elements.shape import V as V_, W as W_
+        self.a0 = a0
+        self.n = part.n
+        ndof = system.ndof
+
+        def at(full):                                      # part row of full DOFs (n: a zero entry)
+            full = np.asarray(full, dtype=int)
+            i = part.index[np.where(full < 0, full + ndof, full)]
+            return np.where(i >= 0, i, part.n)
+
+        self.mid_valid = mid >= 0
+        self.mid_rows = at(mid[self.mid_valid])
+        kink = []
+        for name in ("left", "right"):
+            inside, outside = kink_nodes[name]
+            kink += [inside[W_], outside[W_], inside[V_], outside[V_]]
+        self.kink_rows = at(kink)
+        # ballast rows grouped by region (lateral then vertical), restricted to the part's columns
+        order = np.concatenate([np.flatnonzero(system.ballast_region == r) for r in REGIONS])
+        if order.size != nb:
+            return self
+        bounds = np.cumsum([0] + [int((system.ballast_region == r).sum()) for r in REGIONS])
+        self.bounds = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        cols = part.dofs
+        B = sp.vstack([system.ballast_lateral.tocsr()[order][:, cols],
+                       system.ballast_vertical.tocsr()[order][:, cols]], format="csr")
+        B.sort_indices()
+        self.B = B
+        self.S = np.ascontiguousarray(np.vstack([system.ballast_lateral_support[order],
+                                                 system.ballast_vertical_support[order]]))
+        self.nb = nb
+        self.zoned = system.zoned
+        self.ok = True
+        return self
+
+    def outputs(self, st, disp):
+        """Midspan displacement and acceleration (4,), the ballast's maxima (lateral, vertical),
+        by region (3, 2), and the abutment kink (2, 2) of state column 0."""
+        n, nb = self.n, self.nb
+        ug = np.asarray(disp, dtype=float)
+        if ug.shape[0] == 3 and ug.shape[:2] != (len(ZONES), 3):         # uniform: the ground's own
+            sub = np.empty(2 * nb)
+            sub[:nb], sub[nb:] = ug[2], ug[1]
+        else:
+            sub = self.S @ self.zoned(ug)
+        if not hasattr(self, "_mid_pos"):
+            self._mid_pos = np.flatnonzero(self.mid_valid)
+            self._bounds = np.array(self.bounds, dtype=np.int64).reshape(-1, 2)
+        md, ma, kink, regions = np.empty(4), np.empty(4), np.empty((2, 2)), np.empty((len(self.bounds), 2))
+        kernels.bridge_outputs(st._state(), n, self.a0, self._mid_pos, self.mid_rows, self.kink_rows, self.B.indptr,
+                               self.B.indices, self.B.data, sub, nb, self._bounds, md, ma, kink, regions)
+        lat_max, ver_max = regions.max(axis=0)
+        return md, ma, float(lat_max), float(ver_max), regions, kink
 
 
 def energy_summary(E: np.ndarray) -> dict:
