@@ -83,6 +83,7 @@ def observe_run(launch_args: list[str]) -> dict:
             "simulated_time_s": summary["simulated_time_s"],
             "samples": n, "observer_missing": {"ground_motion": n - len(gm), "wheelset_safety": n - len(ws)},
             "messages_lost": summary["messages_lost"], "max_yq": summary["max_yq"],
+            "latency_series": [(i, float(ws[i] - gm[i])) for i in common],
             "latency_ms": {"p50": float(np.percentile(lat, 50) * 1e3), "p99": float(np.percentile(lat, 99) * 1e3),
                            "max": float(lat.max() * 1e3)} if lat.size else None}
 
@@ -91,6 +92,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--cars", type=int, default=15)
     p.add_argument("--duration", type=float, default=0.0, help="run length [s] (0 = the whole scenario)")
+    p.add_argument("--latency-csv", metavar="FILE", help="write seq, latency [s] of the rate-1 run to FILE")
     args = p.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 199)))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -103,6 +105,11 @@ def main() -> None:
           f"-> {fast['realtime_factor']:.2f} x real time (target 10); launch wall {fast['launch_wall_s']:.1f} s; "
           f"messages lost {fast['messages_lost']}; first to last WheelsetSafety {fast['stepping_s']:.2f} s -> "
           f"{fast['stepping_factor']:.2f} x (launch summary real_time_factor {fast['launch_real_time_factor']})")
+    series = paced.pop("latency_series")
+    fast.pop("latency_series")
+    if args.latency_csv:
+        with open(args.latency_csv, "w") as f:
+            f.write("seq,latency_s\n" + "".join(f"{i},{v!r}\n" for i, v in series))
     la = paced["latency_ms"]
     print(f"rate 1: GroundMotion -> WheelsetSafety latency p50 {la['p50']:.2f} ms, p99 {la['p99']:.2f} ms, "
           f"max {la['max']:.2f} ms over {paced['samples']} samples; messages lost {paced['messages_lost']}")

@@ -37,6 +37,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from vrbi_msgs.msg import BridgeState, ContactForces, EndOfStream, GroundMotion, RunInfo
 
+from vrbi_ros.engine.integration.kernels import compile_all
 from vrbi_ros.engine.studies.simulate import Simulation
 from vrbi_ros.io.messages import (SequenceChecker, SequenceError, bridge_state_to_msg, contact_forces_to_msg,
                                   diagnostic_status, end_of_stream_msg, ground_motion_from_msg, time_to_stamp)
@@ -62,6 +63,9 @@ class VrbiSolver(Node):
                          unit="s", low=0.05, high=3600.0)
         self.runs = RunFilter(self.NODE_NAME, declare_run_id(self), self.get_logger().warning)
         self.sim = Simulation(scenario_from_parameters(self))
+        # the compiled kernels loaded (or compiled) now, not in the first steps, whose samples
+        # would otherwise wait 0.2 s (p99 latency at rate 1: 128 ms with the load in step 1)
+        self._kernels_s = compile_all()
         self.n_steps = self.sim.n_steps
         self.dt = self.sim.dt
         self.expected_info = run_info_for(self.sim, "")
@@ -87,7 +91,8 @@ class VrbiSolver(Node):
         self._timer = self.create_timer(period, self._publish_diagnostics)
         self.get_logger().info(f"ready: {self.sim.scenario.name}, {self.sim.scenario.cars} car(s), "
                                f"{self.n_steps} steps of {self.dt} s, excitation {self.sim.excitation.label()}; "
-                               f"set-up {self.sim.setup_s:.2f} s (cache {self.sim.cache_status})")
+                               f"set-up {self.sim.setup_s:.2f} s (cache {self.sim.cache_status}), "
+                               f"compiled kernels {self._kernels_s:.2f} s")
 
     # ------------------------------------------------------------------ callbacks
     @property
