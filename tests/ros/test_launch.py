@@ -368,7 +368,10 @@ def test_a_limit_trips_first_in_the_graph_as_in_the_engine(tmp_path):
     assert not any(e["exceeded"] for c, e in batch["criteria"].items() if c != "yq")
     bag = tmp_path / "limit.mcap"
     monitor = start_monitor(tmp_path)
-    proc = launch(["moving_train", "--cars", 1, "--duration", 0.5, "--max-speed", "--single-process", "--json",
+    # paced at 0.1 x real time (5 s of streaming): the monitor has to discover the launcher's new
+    # participant while it lives; at maximum speed this 1-car run (the publisher no longer builds the
+    # model) could end, now and then, before the monitor had matched it, which then heard nothing
+    proc = launch(["moving_train", "--cars", 1, "--duration", 0.5, "--rate", 0.1, "--single-process", "--json",
                    "--limit", "yq=0.004", "--bag", bag, "--no-rrd"], tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)

@@ -69,9 +69,9 @@ completed run with every sample everywhere; 2 for bad input or a busy domain.
 
 Node processes get one BLAS thread each (OPENBLAS/OMP/MKL_NUM_THREADS=1 unless set): several
 busy processes with default OpenBLAS pools oversubscribe the cores.  They publish in Fast DDS'
-asynchronous mode (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` unless set; not in the
-single-process mode, where a `vrbi monitor` watching from another process then received nothing of
-a short run, reproducibly, for reasons not yet found): ``publish`` queues the sample and returns, and Fast DDS' own thread sends
+asynchronous mode (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` unless set; the
+single-process mode keeps the synchronous default, its gain there not measured): ``publish``
+queues the sample and returns, and Fast DDS' own thread sends
 it to every reader, so the solver's step is not held up by the sending to the monitor, the
 sinks and the launcher (:mod:`vrbi_ros.nodes.qos`, "Publishing").
 

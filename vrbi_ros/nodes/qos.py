@@ -75,7 +75,7 @@ for 4 readers of 5.5 kB, against 0.1 ms of its own CPU) grows with the load, as 
 processes run in between.  The launcher therefore runs every node in the *asynchronous* mode
 (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS``, :mod:`vrbi_ros.cli.launch`): ``publish``
 queues the sample and Fast DDS' sending thread delivers it, so the solver goes on stepping
-(not in `--single-process`: there an external `vrbi monitor` received nothing of a short run).
+(the node processes of the multi-process graph; `--single-process` keeps the synchronous mode).
 Nothing is lost either way: the samples are still reliable and kept until acknowledged.
 
 End of a run
