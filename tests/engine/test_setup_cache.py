@@ -43,6 +43,15 @@ def _histories(r):
             "ballast": r.ballast_lateral, "kink": r.abutment_kink}
 
 
+def _assert_clean_hit(reference):
+    """The next run hits the (rewritten) entry without any warning and gives ``reference``."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sim, r = _run()
+    assert sim.cache_status == "hit"
+    _assert_identical(reference, r)
+
+
 def _assert_identical(a, b):
     assert a.summary["max_yq"] == b.summary["max_yq"]
     assert a.summary["max_yq_per_wheelset"] == b.summary["max_yq_per_wheelset"]
@@ -128,11 +137,7 @@ def test_damaged_entry_is_detected_and_rebuilt(cache_dir, damage):
     assert len([w for w in caught if "setup cache" in str(w.message)]) == 1
     assert sim.cache_status == "miss"
     _assert_identical(reference, rebuilt)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        sim, again = _run()
-    assert sim.cache_status == "hit"
-    _assert_identical(reference, again)
+    _assert_clean_hit(reference)
 
 
 def test_damaged_windows_file_costs_only_its_windows(cache_dir):
@@ -146,11 +151,7 @@ def test_damaged_windows_file_costs_only_its_windows(cache_dir):
         sim, r = _run()
     assert sim.cache_status == "hit"
     _assert_identical(reference, r)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        sim, r = _run()
-    assert sim.cache_status == "hit"
-    _assert_identical(reference, r)
+    _assert_clean_hit(reference)
 
 
 def test_key_holds_the_mesh_step_and_structure_only(cache_dir):

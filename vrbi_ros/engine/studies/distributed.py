@@ -150,14 +150,15 @@ def install_digest() -> str:
     (``*.py``) and the files of ``config/`` (bundled records, track-bridge and vehicle YAML; as
     setup.py installs them: hidden files left out), by their paths relative to their folders."""
     from ..paths import config_dir
+    from .setup_cache import code_digest
 
-    h = hashlib.sha256()
-    for root, pattern in ((Path(__file__).resolve().parents[1], "*.py"), (config_dir(), "*")):
-        for p in sorted(root.rglob(pattern)):
-            rel = p.relative_to(root)
-            if p.is_file() and "__pycache__" not in rel.parts and not any(x.startswith(".") for x in rel.parts):
-                h.update(str(rel).encode())
-                h.update(p.read_bytes())
+    h = hashlib.sha256(code_digest().encode())          # the engine's source, as the caches key it
+    root = config_dir()
+    for p in sorted(root.rglob("*")):
+        rel = p.relative_to(root)
+        if p.is_file() and "__pycache__" not in rel.parts and not any(x.startswith(".") for x in rel.parts):
+            h.update(str(rel).encode())
+            h.update(p.read_bytes())
     return h.hexdigest()
 
 

@@ -25,20 +25,16 @@ from ..paths import atomic_path
 from ..records import load_record
 from ..vehicle import vehicle_path
 from .scenario import ScenarioConfig, resolve_config_path, scenario_record
+from .setup_cache import code_digest
 
 CACHE_FORMAT = 1
 
 
 def fingerprint(base: ScenarioConfig, records) -> dict:
     """Digests of the inputs a map's runs share: config files, records, engine code."""
-    engine = Path(__file__).resolve().parents[1]
-    code = hashlib.sha256()
-    for p in sorted(engine.rglob("*.py")):
-        code.update(str(p.relative_to(engine)).encode())
-        code.update(p.read_bytes())
     return {
         "format": CACHE_FORMAT,
-        "engine": code.hexdigest(),
+        "engine": code_digest(),
         "track_bridge": _file_digest(resolve_config_path(base.track_bridge)),
         "vehicle": _file_digest(vehicle_path(base.vehicle)),
         "records": {r: record_digest(r, base) for r in records},
