@@ -37,20 +37,27 @@ from vrbi_ros.engine.threads import THREAD_VARIABLES  # noqa: E402
 
 def observe_run(launch_args: list[str]) -> dict:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
-    from vrbi_msgs.msg import GroundMotion, WheelsetSafety
-    from vrbi_ros.nodes import qos
+    from vrbi_msgs.msg import ContactForces, GroundMotion, WheelsetSafety
+    from vrbi_ros.io.messages import cdr_run_id_seq
+    from vrbi_ros.nodes import events_executor, qos
 
+    qos.use_fastdds_profiles()       # as `vrbi monitor` does (quick discovery and repair)
     rclpy.init()
-    got = {"gm": {}, "ws": {}}
+    got = {"gm": {}, "cf": {}, "ws": {}}
+
+    def stamp(into):
+        def receive(data: bytes) -> None:  # raw: the receive time and seq only, nothing decoded (the
+            now = time.monotonic()        # observer must not lag behind what it measures)
+            into.setdefault(cdr_run_id_seq(data)[1], now)
+        return receive
+
     try:
         node = rclpy.create_node("bench_observer")
-        node.create_subscription(GroundMotion, qos.GROUND_MOTION,
-                                 lambda m: got["gm"].setdefault(m.seq, time.monotonic()), qos.STREAM_QOS)
-        node.create_subscription(WheelsetSafety, qos.WHEELSET_SAFETY,
-                                 lambda m: got["ws"].setdefault(m.seq, time.monotonic()), qos.STREAM_QOS)
-        ex = SingleThreadedExecutor()
+        for key, cls, topic in (("gm", GroundMotion, qos.GROUND_MOTION), ("cf", ContactForces, qos.CONTACT_FORCES),
+                                ("ws", WheelsetSafety, qos.WHEELSET_SAFETY)):
+            node.create_subscription(cls, topic, stamp(got[key]), qos.STREAM_QOS, raw=True)
+        ex = events_executor()
         ex.add_node(node)
         stop = threading.Event()
         spinner = threading.Thread(target=lambda: [ex.spin_once(timeout_sec=0.01) for _ in iter(stop.is_set, True)],
@@ -72,7 +79,7 @@ def observe_run(launch_args: list[str]) -> dict:
     if out.returncode != 0:
         raise SystemExit(f"vrbi launch failed ({out.returncode}): {out.stderr[-2000:]}")
     summary = json.loads(out.stdout[out.stdout.index("{"):])
-    gm, ws = got["gm"], got["ws"]
+    gm, cf, ws = got["gm"], got["cf"], got["ws"]
     n = max(ws) + 1 if ws else 0
     common = [i for i in range(n) if i in gm and i in ws]
     lat = np.array([ws[i] - gm[i] for i in common])
@@ -83,16 +90,24 @@ def observe_run(launch_args: list[str]) -> dict:
             "simulated_time_s": summary["simulated_time_s"],
             "samples": n, "observer_missing": {"ground_motion": n - len(gm), "wheelset_safety": n - len(ws)},
             "messages_lost": summary["messages_lost"], "max_yq": summary["max_yq"],
-            "latency_series": [(i, float(ws[i] - gm[i])) for i in common],
+            "latency_series": [(i, float(ws[i] - gm[i]), float(cf[i] - gm[i]) if i in cf else float("nan"))
+                               for i in common],
+            "solver_latency_ms": _percentiles([cf[i] - gm[i] for i in common if i in cf]),
             "latency_ms": {"p50": float(np.percentile(lat, 50) * 1e3), "p99": float(np.percentile(lat, 99) * 1e3),
                            "max": float(lat.max() * 1e3)} if lat.size else None}
+
+
+def _percentiles(values) -> dict | None:
+    v = np.asarray(values, dtype=float)
+    return {"p50": float(np.percentile(v, 50) * 1e3), "p99": float(np.percentile(v, 99) * 1e3),
+            "max": float(v.max() * 1e3)} if v.size else None
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--cars", type=int, default=15)
     p.add_argument("--duration", type=float, default=0.0, help="run length [s] (0 = the whole scenario)")
-    p.add_argument("--latency-csv", metavar="FILE", help="write seq, latency [s] of the rate-1 run to FILE")
+    p.add_argument("--latency-csv", metavar="FILE", help="write seq, latency to WheelsetSafety and to ContactForces [s] of the rate-1 run to FILE")
     args = p.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 199)))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -109,10 +124,14 @@ def main() -> None:
     fast.pop("latency_series")
     if args.latency_csv:
         with open(args.latency_csv, "w") as f:
-            f.write("seq,latency_s\n" + "".join(f"{i},{v!r}\n" for i, v in series))
+            f.write("seq,latency_s,solver_latency_s\n" + "".join(f"{i},{v!r},{c!r}\n" for i, v, c in series))
     la = paced["latency_ms"]
     print(f"rate 1: GroundMotion -> WheelsetSafety latency p50 {la['p50']:.2f} ms, p99 {la['p99']:.2f} ms, "
           f"max {la['max']:.2f} ms over {paced['samples']} samples; messages lost {paced['messages_lost']}")
+    sl = paced["solver_latency_ms"]
+    if sl:
+        print(f"        of which GroundMotion -> ContactForces (the solver's step and hops) p50 {sl['p50']:.2f} ms, "
+              f"p99 {sl['p99']:.2f} ms, max {sl['max']:.2f} ms")
     print(json.dumps({"max_speed": fast, "rate_1": paced, "cars": args.cars, "ros_domain_id": os.environ["ROS_DOMAIN_ID"]}))
 
 

@@ -140,6 +140,7 @@ GRAPH = (
     NodeSpec("ground_motion_publisher", "vrbi_ros.nodes.ground_motion_publisher", "GroundMotionPublisher", False),
 )
 SOURCE = "ground_motion_publisher"
+WHEELSET_SAFETY_TOPIC = "/vrbi/wheelset_safety"   # = vrbi_ros.nodes.qos.WHEELSET_SAFETY (rclpy not loaded here)
 
 
 def add_parser(sub) -> None:
@@ -299,6 +300,7 @@ def _plan(args) -> Plan:
         "yq_filter_hz": float(sc.yq_filter_hz),      # for the monitor
         "run_id": run_id, "run_name": run_name, "rate": rate, "window": int(args.window),
         "sinks": ",".join(plan.sinks),               # the publisher's flow control waits for them too
+        "start_on": WHEELSET_SAFETY_TOPIC,           # the rate clock starts when the monitor answers sample 0
     }
     if sc.fade_in_s is not None:                     # processing, only when the scenario sets it
         plan.params["fade_in_s"] = float(sc.fade_in_s)
@@ -601,8 +603,11 @@ class _MultiProcess:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
+        from vrbi_ros.nodes import qos
+
         folder = Path(tempfile.mkdtemp(prefix=f"vrbi_launch_{self.plan.run_name}_"))
         params = _write_params(self.plan, folder)
+        qos.use_fastdds_profiles()               # the launcher's node, and the nodes it starts
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         outcome = Outcome()
         executor = None
@@ -654,7 +659,8 @@ class _MultiProcess:
         cmd = [sys.executable, "-m", spec.module, "--ros-args", "--params-file", str(params)]
         self.procs[spec.name] = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=out,
                                                  stderr=subprocess.STDOUT if out else None,
-                                                 start_new_session=True, preexec_fn=_die_with_parent)
+                                                 start_new_session=True,
+                                                 preexec_fn=_sink_child if spec.optional else _die_with_parent)
         if out is not None:
             out.close()
 
@@ -786,6 +792,8 @@ class _SingleProcess:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
+        from vrbi_ros.nodes import qos
+
         folder = Path(tempfile.mkdtemp(prefix=f"vrbi_launch_{self.plan.run_name}_"))
         params = _write_params(self.plan, folder)
         if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES):
@@ -793,6 +801,7 @@ class _SingleProcess:
         ros_args = ["--ros-args", "--params-file", str(params)]
         if not self.args.verbose:
             ros_args += ["--log-level", "warn"]
+        qos.use_fastdds_profiles()               # quick discovery and repair (vrbi_ros.nodes.qos)
         rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
         outcome = Outcome()
         executor = SingleThreadedExecutor()
@@ -1216,6 +1225,23 @@ def _die_with_parent() -> None:
 
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
     except Exception:                            # noqa: BLE001 - best effort, other platforms
+        pass
+
+
+#: scheduling niceness of the sinks' processes (the recorder, the Rerun logger): they are paced
+#: by the flow-control window, not on the samples' path, so on busy cores the solver and the
+#: monitor run first.  Measured at rate 1 (15 cars, 2 cores): the solver's and the monitor's
+#: callbacks took 8-38 ms at the same moments, every 2-3 s, while the sinks wrote their batches,
+#: which set the latency's p99 (docs/benchmarks.md, 2026-12-16).
+SINK_NICENESS = 10
+
+
+def _sink_child() -> None:
+    """:func:`_die_with_parent`, at a lower scheduling priority (:data:`SINK_NICENESS`)."""
+    _die_with_parent()
+    try:
+        os.nice(SINK_NICENESS)
+    except OSError:                              # pragma: no cover - not allowed: same priority
         pass
 
 

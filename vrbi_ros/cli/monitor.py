@@ -332,6 +332,9 @@ def run(args: argparse.Namespace) -> int:
                           f"at car {first['car']}, wheelset {first['wheelset']}{wheel}", flush=True)
 
 
+    from vrbi_ros.nodes.qos import use_fastdds_profiles
+
+    use_fastdds_profiles()                   # quick discovery and repair (vrbi_ros.nodes.qos)
     rclpy.init(args=None)
     try:
         node = rclpy.create_node("vrbi_monitor")

@@ -384,6 +384,9 @@ def _play(plan, due, types: dict[str, str], profiles, args) -> dict:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from vrbi_ros.nodes.qos import use_fastdds_profiles
+
+    use_fastdds_profiles()                   # quick discovery and repair (vrbi_ros.nodes.qos)
     rclpy.init(args=None)
     interrupted = False
     topics = list(types)

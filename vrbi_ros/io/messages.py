@@ -70,7 +70,7 @@ __all__ = [
     "wheelset_safety_to_msg", "wheelset_safety_from_msg", "wheelset_safety_criteria_from_msg",
     "criteria_to_msgs", "criteria_report_from_msg", "tripped_first_from_msg",
     "derailment_status_to_msg", "derailment_status_worst", "end_of_stream_msg", "run_info_msg", "run_info_excitation", "run_info_criteria",
-    "make_run_id", "new_run_id", "cdr_run_id", "sink_report_msg", "sink_report_from_msg", "run_end_msg",
+    "make_run_id", "new_run_id", "cdr_run_id", "cdr_run_id_seq", "sink_report_msg", "sink_report_from_msg", "run_end_msg",
     "diagnostic_status", "SequenceError", "SequenceChecker", "SequenceTally",
 ]
 
@@ -550,6 +550,22 @@ def cdr_run_id(data: bytes) -> str | None:
         return bytes(data[8:8 + n - 1]).decode("utf-8")
     except UnicodeDecodeError:
         return None
+
+
+def cdr_run_id_seq(data: bytes) -> tuple[str, int] | None:
+    """``(run_id, seq)`` of a serialized stream message (GroundMotion, ContactForces, BridgeState,
+    WheelsetSafety: ``run_id`` then ``seq``, uint64) from the raw CDR bytes, without decoding the
+    rest; None when ``data`` is not such a message.  The uint64 is aligned to 8 bytes of the CDR
+    body (which starts after the 4-byte encapsulation header)."""
+    run_id = cdr_run_id(data)
+    if run_id is None:
+        return None
+    n = len(run_id.encode("utf-8")) + 1
+    pos = 4 + ((4 + n + 7) // 8) * 8
+    if pos + 8 > len(data):
+        return None
+    (seq,) = struct.unpack_from("<Q" if data[1] & 1 else ">Q", data, pos)
+    return run_id, int(seq)
 
 
 def make_run_id(scenario: str, record: str, pga_gal: float, when: datetime | None = None) -> str:

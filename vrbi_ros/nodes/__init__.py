@@ -337,6 +337,23 @@ def spin_ready(executor, timeout_sec: float, limit: int = 1000) -> int:
     return ran
 
 
+def events_executor():
+    """rclpy's C++ events executor (``rclpy.experimental.EventsExecutor``) where this rclpy has it,
+    else a ``SingleThreadedExecutor``.  The streaming nodes (publisher, solver, monitor) wake for
+    every message; the Python executor rebuilds its wait set in Python on each wake-up, which at
+    200 samples a second cost the publisher alone about a quarter of a core (rate 1, py-spy: 43 %
+    of its samples in ``_wait_for_ready_callbacks``).  With the events executor the same run took
+    5.9 s of CPU less over the graph and its latency p50 fell from about 100 ms to 4 ms
+    (docs/benchmarks.md, 2026-12-16).  The sinks keep the Python executor: they take backlogs
+    (:func:`spin_ready`), which the events executor does not offer."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:                                  # pragma: no cover - older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    return EventsExecutor()
+
+
 def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
     """Run one node in its own process; returns the exit status (see above).
 
@@ -351,6 +368,9 @@ def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     name = getattr(node_class, "NODE_NAME", node_class.__name__)
+    from vrbi_ros.nodes.qos import use_fastdds_profiles
+
+    use_fastdds_profiles()                       # quick discovery and repair (vrbi_ros.nodes.qos)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     received: list[int] = []
     previous = {s: signal.signal(s, lambda signum, frame: received.append(signum))
@@ -364,9 +384,9 @@ def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
         except (ValueError, FileNotFoundError, ParameterException) as exc:   # ConfigError is a ValueError
             print(f"{name}: error: {exc}", file=sys.stderr, flush=True)
             return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
         period = float(getattr(node, "SPIN_PERIOD_S", 0.0) or 0.0)
+        executor = SingleThreadedExecutor() if period > 0 else events_executor()
+        executor.add_node(node)
         while not received and not (node.done and exit_when_done):
             if period > 0:                       # a sink: take whatever is ready, then sleep
                 spin_ready(executor, 0.1)

@@ -49,6 +49,7 @@ from vrbi_msgs.msg import ContactForces, DerailmentStatus, EndOfStream, RunInfo,
 from vrbi_ros.engine import safety
 from vrbi_ros.engine.criteria import CRITERIA, CriteriaConfig, CriteriaTracker, first_tripped
 from vrbi_ros.engine.numbering import number
+from vrbi_ros.engine.studies import setup_cache
 from vrbi_ros.io.messages import (SequenceChecker, contact_forces_from_msg, derailment_status_to_msg,
                                   diagnostic_status, end_of_stream_msg, run_info_criteria, time_to_stamp,
                                   wheelset_safety_to_msg)
@@ -97,6 +98,10 @@ class DerailmentMonitor(Node):
         self._upstream_total: int | None = None
         self._upstream_reason = ""
 
+        # the filter design of the first sample is looked up in the set-up cache, keyed by the
+        # library versions: loaded now, or the first samples wait for it (~0.25 s measured: the
+        # WheelsetSafety of the first ~30 samples at rate 1 lagged 100-140 ms behind the stream)
+        setup_cache.prepare()
         self._safety_pub = self.create_publisher(WheelsetSafety, WHEELSET_SAFETY, STREAM_QOS)
         self._status_pub = self.create_publisher(DerailmentStatus, DERAILMENT_STATUS, STATUS_QOS)
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)

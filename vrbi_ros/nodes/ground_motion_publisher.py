@@ -33,7 +33,14 @@ run down.  A sink whose final report says it stopped (outcome other than "comple
 stream (reason ``aborted: ground_motion_publisher: sink <name> stopped: ...``).  On top of that:
 
 * ``rate > 0``: sample i is also not sent before ``t0 + i dt / rate`` (wall clock), with t0 the
-  moment the solver has answered sample 0 (so its start-up, building the model, is not counted);
+  moment the solver has answered sample 0 (so its start-up, building the model, is not counted)
+  or, with the parameter ``start_on`` naming a stream (``/vrbi/wheelset_safety`` under the
+  launcher), the moment that stream's sample 0 of this run arrives: the whole chain publisher ->
+  solver -> monitor has then matched and answered.  Why: a reader that matches its writer late
+  (discovery finishing at different moments on the two sides, up to Fast DDS' 3 s announcement
+  period) gets what it missed in one burst, and every sample sent meanwhile waits for it: a
+  monitor that matched the solver 0.4 s late made the first ~80 samples' latency 0.1-0.4 s at
+  rate 1.  Sample 0 itself still waits for the discovery (the first sample of a live feed);
   a solver slower than the rate paces the stream instead (a warning says so once);
 * ``rate = 0``: as fast as the solver consumes (the window alone paces it);
 * ``window = 0``: no flow control (the rate alone; use only without a solver, or with a
@@ -51,11 +58,12 @@ from rclpy.node import Node
 from vrbi_msgs.msg import BridgeState, EndOfStream, GroundMotion, RunInfo, SinkReport
 
 from vrbi_ros.engine.studies.simulate import Simulation
-from vrbi_ros.io.messages import end_of_stream_msg, ground_motion_to_msg, make_run_id, new_run_id
+from vrbi_ros.io.messages import cdr_run_id_seq, end_of_stream_msg, ground_motion_to_msg, make_run_id, new_run_id
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
 from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
-                                LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS, STREAM_QOS, keep_all)
+                                LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS, STREAM_QOS, STREAMS, keep_all,
+                                topic_types)
 
 
 class GroundMotionPublisher(Node):
@@ -72,6 +80,9 @@ class GroundMotionPublisher(Node):
                               "0 = no flow control", unit="samples", low=0, high=1000)
         run_id = declare_run_id(self)
         run_name = declare(self, "run_name", "", "readable name of the run; '' = <scenario>_<record>_<pga>gal_<UTC time>")
+        self.start_on = declare(self, "start_on", "", "stream whose sample 0 of this run starts the rate clock "
+                                "(e.g. /vrbi/wheelset_safety: the end of the chain has answered); '' = the "
+                                "solver's BridgeState")
         sinks = declare(self, "sinks", "", "sinks whose SinkReport acked_seq also paces the stream, comma-separated "
                         "(e.g. mcap_recorder,rerun_logger); '' = none")
         scenario = scenario_from_parameters(self)
@@ -99,6 +110,15 @@ class GroundMotionPublisher(Node):
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
         self._run_info_pub.publish(run_info_for(self.sim, self.run_id, self.run_name))
         self.create_subscription(BridgeState, BRIDGE_STATE, self._on_ack, STREAM_QOS)
+        self._started = not self.start_on         # the chain's end has answered sample 0
+        self._start_sub = None
+        if self.start_on:
+            if self.start_on not in STREAMS:
+                raise ValueError(f"parameter start_on: {self.start_on!r} is not a stream of the graph "
+                                 f"({', '.join(STREAMS)})")
+            # raw: only run_id and seq are read (from the CDR bytes), nothing is decoded
+            self._start_sub = self.create_subscription(topic_types()[self.start_on], self.start_on, self._on_start,
+                                                       STREAM_QOS, raw=True)
         self.create_subscription(EndOfStream, END_OF_STREAM, self._on_end_of_stream, keep_all(END_OF_STREAM_QOS))
         if self.sinks:
             self.create_subscription(SinkReport, SINK_REPORT, self._on_sink_report, keep_all(SINK_REPORT_QOS))
@@ -115,10 +135,20 @@ class GroundMotionPublisher(Node):
         if not self.runs.accept(BRIDGE_STATE, msg.run_id):
             return
         if msg.seq > self._acked:
-            if self._acked < 0 and self._t0 is None:
+            if self._acked < 0 and self._t0 is None and self._started:
                 self._t0 = time.monotonic()      # the rate clock starts when the solver answers sample 0
             self._acked = int(msg.seq)
             self._pump()
+
+    def _on_start(self, data: bytes) -> None:
+        got = cdr_run_id_seq(data)
+        if self._started or got is None or not self.runs.accept(self.start_on, got[0]):
+            return
+        self._started = True
+        self._t0 = time.monotonic()               # the rate clock starts with the chain's answer
+        self.destroy_subscription(self._start_sub)   # one message was all it was for
+        self._start_sub = None
+        self._pump()
 
     def _on_sink_report(self, msg: SinkReport) -> None:
         if not self.runs.accept(SINK_REPORT, msg.run_id) or msg.sink not in self._sink_acked:

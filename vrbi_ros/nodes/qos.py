@@ -91,13 +91,15 @@ of the stream, not merely the EndOfStream.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = [
     "GROUND_MOTION", "RUN_INFO", "END_OF_STREAM", "CONTACT_FORCES", "BRIDGE_STATE",
     "WHEELSET_SAFETY", "DERAILMENT_STATUS", "DIAGNOSTICS", "SINK_REPORT", "RUN_END", "STREAMS", "TOPICS",
     "STREAM_QOS", "LATCHED_QOS", "STATUS_QOS", "END_OF_STREAM_QOS", "DIAGNOSTICS_QOS", "SINK_REPORT_QOS",
-    "topic_types", "qos_for", "keep_all",
+    "topic_types", "qos_for", "keep_all", "FASTDDS_PROFILES_XML", "PROFILES_VARIABLES", "use_fastdds_profiles",
 ]
 
 # ----------------------------------------------------------------------------- topic names
@@ -177,3 +179,69 @@ def keep_all(qos: QoSProfile) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=max(1, int(qos.depth)), reliability=qos.reliability,
                       durability=qos.durability, deadline=qos.deadline, lifespan=qos.lifespan,
                       liveliness=qos.liveliness, liveliness_lease_duration=qos.liveliness_lease_duration)
+
+
+#: Fast DDS XML profile of the launcher's nodes (:func:`write_fastdds_profiles`): every data
+#: writer announces what it holds unacknowledged (a heartbeat) 100 ms after the last one instead
+#: of Fast DDS' default 3 s, and 5 ms after a reader matches instead of 12 ms.  Why: a reader
+#: that matches the writer after the writer matched it (discovery completes on the two sides at
+#: different moments) discards the samples that came first - an unknown writer's - and asks
+#: for them again only when the next heartbeat arrives.  With the default period the first
+#: sample of a stream started right after a node came up waited 0.6-2.2 s for that repair
+#: (measured on the GroundMotion -> ContactForces hop, 3 of 4 one-car runs; docs/benchmarks.md);
+#: with 100 ms it waits at most about that.  A writer whose samples are all acknowledged sends
+#: no periodic heartbeat, so an idle graph costs nothing more.  The QoS of every entity
+#: (reliability, durability, history) is still the one rmw_fastrtps sets from this module's
+#: profiles; only the writers' timing comes from here.
+FASTDDS_PROFILES_XML = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="vrbi_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>10</count>
+            <period><sec>0</sec><nanosec>50000000</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
+  <data_writer profile_name="vrbi_writer" is_default_profile="true">
+    <times>
+      <initialHeartbeatDelay><sec>0</sec><nanosec>5000000</nanosec></initialHeartbeatDelay>
+      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+"""
+
+#: the variables through which Fast DDS finds an XML profiles file (2.x reads the first, 3.x the second)
+PROFILES_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def use_fastdds_profiles() -> dict:
+    """Make this process's participant (and its children's) use :data:`FASTDDS_PROFILES_XML`,
+    unless the environment already names a profiles file (the user's own middleware settings
+    win): writes it once into the temporary directory (its name holds a digest of the text) and
+    sets :data:`PROFILES_VARIABLES`.  Call before ``rclpy.init``.  Returns the variables set ({}
+    if none)."""
+    import hashlib
+    import os
+    import tempfile
+
+    from vrbi_ros.engine.paths import atomic_path
+
+    if any(os.environ.get(v) for v in PROFILES_VARIABLES):
+        return {}
+    digest = hashlib.sha256(FASTDDS_PROFILES_XML.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"vrbi_fastdds_profiles_{digest}.xml"
+    try:
+        if not path.is_file() or path.read_text() != FASTDDS_PROFILES_XML:
+            with atomic_path(path) as tmp:
+                tmp.write_text(FASTDDS_PROFILES_XML)
+    except OSError:                              # pragma: no cover - no writable temporary directory
+        return {}
+    out = {v: str(path) for v in PROFILES_VARIABLES}
+    os.environ.update(out)
+    return out

@@ -129,7 +129,10 @@ def code_digest() -> str:
     return h.hexdigest()
 
 
+@functools.lru_cache(maxsize=None)
 def _libraries() -> dict:
+    """The library versions every key holds (once per process: importing numba for its version
+    takes about 0.1 s)."""
     try:
         import numba
         numba_version = numba.__version__
@@ -147,7 +150,7 @@ def setup_key(tb_cfg, track_a: tuple[float, float], dt: float, *, track: str = "
     payload = {
         "format": CACHE_FORMAT,
         "code": code_digest(),
-        "libraries": _libraries(),
+        "libraries": dict(_libraries()),
         "track_bridge": dataclasses.asdict(tb_cfg),
         "track_a_m": [repr(float(x)) for x in track_a],
         "track": track,
@@ -486,13 +489,19 @@ def _write_npz(path: Path, manifest: dict, arrays: dict) -> None:
         np.savez(tmp, manifest=text, **arrays)
 
 
+def prepare() -> None:
+    """Load now what the first :func:`remembered` call would otherwise load (the library versions
+    of its key): for a node that must answer its first sample without that 0.1-0.2 s pause."""
+    _libraries()
+
+
 def remembered(name: str, arguments: list, compute, *, disk: bool | None = None) -> np.ndarray:
     """A small float array ``compute()`` of JSON-able ``arguments``, remembered in this process
     and in the cache directory (``small/<name>-<key>.json``, the numbers as ``repr``: exact), keyed
     by ``name``, the arguments, :data:`CACHE_FORMAT` and the library versions.  The disk is used
     only when the cache is on (:func:`enabled` of ``disk``); a missing or unreadable file is
     computed again."""
-    key = hashlib.sha256(json.dumps([CACHE_FORMAT, name, arguments, _libraries()], default=repr).encode()).hexdigest()
+    key = hashlib.sha256(json.dumps([CACHE_FORMAT, name, arguments, dict(_libraries())], default=repr).encode()).hexdigest()
     if key in _remembered:
         return _remembered[key].copy()
     path = cache_dir() / "small" / f"{name}-{key[:32]}.json"
