@@ -39,7 +39,7 @@ def observe_run(launch_args: list[str]) -> dict:
     import rclpy
 
     from vrbi_msgs.msg import ContactForces, GroundMotion, WheelsetSafety
-    from vrbi_ros.io.messages import cdr_run_id_seq
+    from vrbi_ros.io.messages import cdr_stream_header
     from vrbi_ros.nodes import events_executor, qos
 
     qos.use_fastdds_profiles()       # as `vrbi monitor` does (quick discovery and repair)
@@ -49,7 +49,7 @@ def observe_run(launch_args: list[str]) -> dict:
     def stamp(into):
         def receive(data: bytes) -> None:  # raw: the receive time and seq only, nothing decoded (the
             now = time.monotonic()        # observer must not lag behind what it measures)
-            into.setdefault(cdr_run_id_seq(data)[1], now)
+            into.setdefault(cdr_stream_header(data)[1], now)
         return receive
 
     try:

@@ -353,15 +353,18 @@ def test_every_message_carries_the_run_id_first():
     for cls in (GroundMotion, ContactForces, BridgeState, EndOfStream, DerailmentStatus, RunInfo):
         assert M.cdr_run_id(serialize_message(cls())) == ""
     assert M.cdr_run_id(b"") is None and M.cdr_run_id(b"\0\1\0\0\xff\0\0\0abc") is None
-    # the streams' seq after it (uint64 aligned to 8 in the CDR body), for run ids of every padding
+    # the streams' seq and time after it (aligned to 8 in the CDR body), for run ids of every padding
     for n in range(0, 9):
         run = "r" * n
-        for seq in (0, 7, 2**40 + 3, 2**64 - 1):
-            for msg in (M.ground_motion_to_msg(seq, 0.0, z3, z3, z3, run_id=run),
-                        M.wheelset_safety_to_msg(seq, 0.0, np.zeros((1, 4)), np.zeros((1, 4, 2)),
+        for seq, t in ((0, 0.0), (7, 0.035), (2**40 + 3, 1.0e6 + 0.005), (2**64 - 1, 2.5)):
+            for msg in (M.ground_motion_to_msg(seq, t, z3, z3, z3, run_id=run),
+                        M.contact_forces_to_msg(seq, t, np.ones((1, 4, 2)), np.zeros((1, 4, 2)), np.zeros((1, 4)),
+                                                run_id=run),
+                        M.bridge_state_to_msg(seq, t, BridgeSample(z3, z3, 0.0, 0.0, 0.0, 0.0), run_id=run),
+                        M.wheelset_safety_to_msg(seq, t, np.zeros((1, 4)), np.zeros((1, 4, 2)),
                                                  np.zeros((1, 4), int), 0.0, 0, run_id=run)):
-                assert M.cdr_run_id_seq(serialize_message(msg)) == (run, seq)
-    assert M.cdr_run_id_seq(serialize_message(M.ground_motion_to_msg(5, 0.0, z3, z3, z3, run_id=rid))[:50]) is None
+                assert M.cdr_stream_header(serialize_message(msg)) == (run, seq, msg.time_s), type(msg)
+    assert M.cdr_stream_header(serialize_message(M.ground_motion_to_msg(5, 0.0, z3, z3, z3, run_id=rid))[:60]) is None
 
 
 def test_sink_report_and_run_end_round_trip():

@@ -119,3 +119,27 @@ def test_limits_are_validated_naming_the_key():
         from_mapping(CriteriaConfig, {"wheel_yq_window_m": 0.0}, source="test")
     with pytest.raises(ConfigError, match="unknown key"):
         from_mapping(CriteriaConfig, {"yq_limit": 1.0}, source="test")
+
+
+def test_update_batch_returns_the_signals_and_peaks_match_the_report():
+    """update_batch hands back the signals it computed (those of a second tracker fed the same
+    steps, exactly), and peaks() is the report's peak / exceeded of every criterion."""
+    rng = np.random.default_rng(3)
+    shape = (2, 4, 2)
+    Q0 = np.full(shape, 7.0e4)
+    one = CriteriaTracker(CriteriaConfig(), dt=0.005, speed=50.0, Q0=Q0, shape=shape)
+    other = CriteriaTracker(CriteriaConfig(), dt=0.005, speed=50.0, Q0=Q0, shape=shape)
+    assert all(e == {"peak": None, "exceeded": False} for e in one.peaks().values())
+    for i in range(40):
+        V = Q0 * (1 + 0.6 * rng.standard_normal(shape))      # some wheels unload, some quotients pass limits
+        H = 3.0e4 * rng.standard_normal(shape)
+        got = one.update_batch([i * 0.005], V[None], H[None])
+        want = other.signals(V[None], H[None])
+        assert set(got) == set(want)
+        for c in want:
+            assert (got[c] is None and want[c] is None) or np.array_equal(got[c], want[c]), c
+    report, peaks = one.report(), one.peaks()
+    assert list(peaks) == list(CRITERIA)
+    for c in CRITERIA:
+        assert peaks[c] == {"peak": report[c]["peak"], "exceeded": report[c]["exceeded"]}, c
+    assert any(e["exceeded"] for e in peaks.values())

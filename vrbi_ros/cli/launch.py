@@ -473,11 +473,14 @@ def _observer_node(run_id: str):
     from vrbi_msgs.msg import RunEnd
 
     from vrbi_ros.engine.safety import linear_validity
-    from vrbi_ros.io.messages import SequenceTally, run_end_msg, sink_report_from_msg
+    from vrbi_ros.io.messages import SequenceTally, cdr_stream_header, run_end_msg, sink_report_from_msg
     from vrbi_ros.nodes import create_drained_subscription
     from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM,
-                                    LATCHED_QOS, RUN_END, RUN_INFO, SINK_REPORT, STREAMS, TOPICS, WHEELSET_SAFETY,
-                                    keep_all, topic_types)
+                                    GROUND_MOTION, LATCHED_QOS, RUN_END, RUN_INFO, SINK_REPORT, STREAMS, TOPICS,
+                                    WHEELSET_SAFETY, keep_all, topic_types)
+
+    #: the streams the launcher reads raw (counts, seq, time); BridgeState is decoded (its ballast maximum)
+    RAW_STREAMS = (GROUND_MOTION, CONTACT_FORCES, WHEELSET_SAFETY)
 
     class RunObserver(Node):
         """Counts every message of the run on every topic and keeps what the summary needs."""
@@ -502,8 +505,10 @@ def _observer_node(run_id: str):
             self.sim_time_s = 0.0                         # [s] the solver's last step
             types = topic_types()
             for topic, (_, qos) in TOPICS.items():   # a backlog in one wake-up (vrbi_ros.nodes)
-                create_drained_subscription(self, types[topic], topic, lambda m, info, t=topic: self._on(t, m, info),
-                                            keep_all(qos), with_info=True)
+                raw = topic in RAW_STREAMS
+                handler = self._on_raw if raw else self._on
+                create_drained_subscription(self, types[topic], topic, lambda m, info, t=topic, h=handler: h(t, m, info),
+                                            keep_all(qos), with_info=True, raw=raw)
             self._run_end_pub = self.create_publisher(RunEnd, RUN_END, LATCHED_QOS)
             self.run_end_sent = None
 
@@ -519,6 +524,27 @@ def _observer_node(run_id: str):
                 self.foreign_names[rid] = msg.run_name
             return False
 
+        def _on_raw(self, topic: str, data: bytes, info) -> None:
+            """A message of :data:`RAW_STREAMS`: what the summary needs (run, seq, time) read from
+            its CDR bytes (:func:`~vrbi_ros.io.messages.cdr_stream_header`), nothing decoded."""
+            head = cdr_stream_header(data)
+            if head is None:
+                return
+            rid, seq, time_s = head
+            if rid != self.run_id:
+                self.foreign[rid] = self.foreign.get(rid, 0) + 1
+                return
+            self.counts[topic] += 1
+            self.tallies[topic].add(seq)
+            sent = info.get("source_timestamp", 0) * 1e-9 if isinstance(info, dict) else 0.0
+            if topic == CONTACT_FORCES:
+                self.sim_time_s = max(self.sim_time_s, time_s)
+                if seq == 0:
+                    self.first_sample_wall = sent             # the solver's first step: the stream is on
+            elif topic == WHEELSET_SAFETY:
+                self.last_sample_wall = max(self.last_sample_wall or 0.0, sent)
+                self.last_time_s = max(self.last_time_s, time_s)
+
         def _on(self, topic: str, msg, info) -> None:
             if not self._mine(topic, msg):
                 return
@@ -528,13 +554,6 @@ def _observer_node(run_id: str):
                 self.tallies[topic].add(msg.seq)
                 # stream timing from the writers' source timestamps [ns], whenever we matched them
                 sent = info.get("source_timestamp", 0) * 1e-9 if isinstance(info, dict) else 0.0
-                if topic == CONTACT_FORCES:
-                    self.sim_time_s = max(self.sim_time_s, msg.time_s)
-                    if msg.seq == 0:
-                        self.first_sample_wall = sent         # the solver's first step: the stream is on
-                if topic == WHEELSET_SAFETY:
-                    self.last_sample_wall = max(self.last_sample_wall or 0.0, sent)
-                    self.last_time_s = max(self.last_time_s, msg.time_s)
                 if topic == BRIDGE_STATE:
                     self.max_ballast = max(self.max_ballast, msg.max_ballast_relative_displacement_m)
             elif topic == END_OF_STREAM:
@@ -1229,10 +1248,11 @@ def _die_with_parent() -> None:
 
 
 #: scheduling niceness of the sinks' processes (the recorder, the Rerun logger): they are paced
-#: by the flow-control window, not on the samples' path, so on busy cores the solver and the
-#: monitor run first.  Measured at rate 1 (15 cars, 2 cores): the solver's and the monitor's
-#: callbacks took 8-38 ms at the same moments, every 2-3 s, while the sinks wrote their batches,
-#: which set the latency's p99 (docs/benchmarks.md, 2026-12-16).
+#: by the flow-control window, not on the samples' path, so on busy cores the publisher, the
+#: solver and the monitor run first.  Measured at rate 1 (15 cars, 2 cores, runs alternated):
+#: latency p50 / p99 45-69 / 116-174 ms at niceness 0 against 4.8-6.9 / 44-148 ms at 10; the
+#: Rerun logger sends a file recording in batches of 2000 messages, ~0.1 s of CPU every 2.5 s,
+#: which at equal priority stalled the solver and the monitor (docs/benchmarks.md, 2026-12-16).
 SINK_NICENESS = 10
 
 

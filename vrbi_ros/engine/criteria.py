@@ -193,9 +193,10 @@ class CriteriaTracker:
         self._tail = hist[hist.shape[0] - pad:] if pad else hist[:0]
         return out
 
-    def update_batch(self, times, V, H, x=None) -> None:
+    def update_batch(self, times, V, H, x=None) -> dict:
         """Add ``len(times)`` consecutive steps: times [s], forces (n, cars, 4, 2) [N],
-        optionally the wheelsets' positions x (n, cars, 4) [m] for the report."""
+        optionally the wheelsets' positions x (n, cars, 4) [m] for the report.  Returns those
+        steps' signals (:meth:`signals`: computed once, for the peaks and for the caller)."""
         times = np.asarray(times, dtype=float).reshape(-1)
         sig = self.signals(V, H)
         for c, s in sig.items():
@@ -216,6 +217,14 @@ class CriteriaTracker:
                     self._first[c] = (float(times[r]), j)
                     self._x[c, "first"] = None if x is None else float(self._wheelset_x(x, r, j, c))
         self._steps += times.size
+        return sig
+
+    def peaks(self) -> dict:
+        """Every criterion's running peak (None before it has one) and whether it has been
+        exceeded: the part of :meth:`report` a live stream carries with each step, without
+        building the places and first exceedances."""
+        return {c: {"peak": None if self._peak[c][1] is None else self._peak[c][0],
+                    "exceeded": self._first[c] is not None} for c in CRITERIA}
 
     def _wheelset_x(self, x, step, idx, c):
         x = np.asarray(x, dtype=float).reshape(np.shape(x)[0], -1)

@@ -70,7 +70,7 @@ __all__ = [
     "wheelset_safety_to_msg", "wheelset_safety_from_msg", "wheelset_safety_criteria_from_msg",
     "criteria_to_msgs", "criteria_report_from_msg", "tripped_first_from_msg",
     "derailment_status_to_msg", "derailment_status_worst", "end_of_stream_msg", "run_info_msg", "run_info_excitation", "run_info_criteria",
-    "make_run_id", "new_run_id", "cdr_run_id", "cdr_run_id_seq", "sink_report_msg", "sink_report_from_msg", "run_end_msg",
+    "make_run_id", "new_run_id", "cdr_run_id", "cdr_stream_header", "sink_report_msg", "sink_report_from_msg", "run_end_msg",
     "diagnostic_status", "SequenceError", "SequenceChecker", "SequenceTally",
 ]
 
@@ -248,8 +248,9 @@ def wheelset_safety_to_msg(seq: int, time_s: float, yq, syq, level, max_yq_so_fa
         ``wheel_yq`` (None when not applicable), ``yq_duration``, ``unloading``, ``lift_off``,
         each (cars, wheelsets, 2); the fields stay empty without it.
     criteria_report : dict, optional
-        The tracker's report after this step: the running peak and exceeded flag of every
-        criterion (order :data:`~vrbi_ros.engine.criteria.CRITERIA`; a peak None is NaN).
+        The tracker's report after this step (``report()``, or the lighter ``peaks()``: only
+        each criterion's ``peak`` and ``exceeded`` are read): the running peak and exceeded flag
+        of every criterion (order :data:`~vrbi_ros.engine.criteria.CRITERIA`; a peak None is NaN).
     """
     yq = np.asarray(yq, dtype=float)
     syq = np.asarray(syq, dtype=float)
@@ -552,20 +553,21 @@ def cdr_run_id(data: bytes) -> str | None:
         return None
 
 
-def cdr_run_id_seq(data: bytes) -> tuple[str, int] | None:
-    """``(run_id, seq)`` of a serialized stream message (GroundMotion, ContactForces, BridgeState,
-    WheelsetSafety: ``run_id`` then ``seq``, uint64) from the raw CDR bytes, without decoding the
-    rest; None when ``data`` is not such a message.  The uint64 is aligned to 8 bytes of the CDR
-    body (which starts after the 4-byte encapsulation header)."""
+def cdr_stream_header(data: bytes) -> tuple[str, int, float] | None:
+    """``(run_id, seq, time_s)`` of a serialized stream message (GroundMotion, ContactForces,
+    BridgeState, WheelsetSafety all begin ``run_id, seq (uint64), stamp, time_s (float64)``) from
+    the raw CDR bytes, without decoding the rest; None when ``data`` is not such a message.  In
+    the CDR body (after the 4-byte encapsulation header) the uint64 and the float64 are aligned
+    to 8 bytes, the stamp's two 4-byte integers to 4."""
     run_id = cdr_run_id(data)
     if run_id is None:
         return None
     n = len(run_id.encode("utf-8")) + 1
-    pos = 4 + ((4 + n + 7) // 8) * 8
-    if pos + 8 > len(data):
+    pos = 4 + ((4 + n + 7) // 8) * 8             # seq; stamp at + 8; time_s at + 16
+    if pos + 24 > len(data):
         return None
-    (seq,) = struct.unpack_from("<Q" if data[1] & 1 else ">Q", data, pos)
-    return run_id, int(seq)
+    seq, time_s = struct.unpack_from("<Q8xd" if data[1] & 1 else ">Q8xd", data, pos)
+    return run_id, int(seq), float(time_s)
 
 
 def make_run_id(scenario: str, record: str, pga_gal: float, when: datetime | None = None) -> str:

@@ -83,7 +83,6 @@ class DerailmentMonitor(Node):
         self.criteria_cfg: CriteriaConfig | None = None   # limits, from RunInfo
         self.speed = 0.0                         # [m/s] from RunInfo
         self.criteria: CriteriaTracker | None = None       # running peaks and first exceedances
-        self._signals: CriteriaTracker | None = None       # the same, stepped for each step's signals
         self._exceeded: set = set()              # criteria exceeded so far (a new one: a status)
         self.checker = SequenceChecker(CONTACT_FORCES)
         self.tracker: safety.SafetyTracker | None = None
@@ -175,8 +174,8 @@ class DerailmentMonitor(Node):
                 self.force_filter = safety.ContactForceFilter(self.dt, self.yq_filter_hz, V, H)
                 Vf, Hf = V, H                    # seq 0: the static state, where the filter starts
                 # Q0: the (filtered) wheel loads at t = 0, as Simulation.criteria_report takes them
-                self.criteria, self._signals = (CriteriaTracker(self.criteria_cfg, dt=self.dt, speed=self.speed,
-                                                                Q0=Vf, shape=Vf.shape) for _ in range(2))
+                self.criteria = CriteriaTracker(self.criteria_cfg, dt=self.dt, speed=self.speed, Q0=Vf,
+                                                shape=Vf.shape)
             elif V.shape[:2] != self._shape:
                 raise ValueError(f"train changed from {self._shape} to {V.shape[:2]} (cars, wheelsets) "
                                  f"at seq {msg.seq}")
@@ -188,15 +187,16 @@ class DerailmentMonitor(Node):
         res = safety.wheelset_yq(Vf, Hf)
         self.tracker.update(msg.time_s, Vf, Hf)
         s = self.tracker.summary()
-        signals = {k: (None if v is None else v[0]) for k, v in self._signals.signals(Vf[None], Hf[None]).items()}
-        self.criteria.update_batch([msg.time_s], Vf[None], Hf[None], x[None])
-        report = self.criteria.report()
+        rows = self.criteria.update_batch([msg.time_s], Vf[None], Hf[None], x[None])   # this step's signals
+        signals = {k: (None if v is None else v[0]) for k, v in rows.items()}
+        peaks = self.criteria.peaks()
         self._safety_pub.publish(wheelset_safety_to_msg(msg.seq, msg.time_s, res.yq, res.syq, res.level,
                                                         s.max_yq, s.level, criteria_signals=signals,
-                                                        criteria_report=report, run_id=self.run_id))
+                                                        criteria_report=peaks, run_id=self.run_id))
         self._last_time = msg.time_s
-        exceeded = {c for c, e in report.items() if e["exceeded"]}
+        exceeded = {c for c, e in peaks.items() if e["exceeded"]}
         new = sorted(exceeded - self._exceeded, key=CRITERIA.index)
+        report = self.criteria.report() if new else None        # the places, for the log
         for c in new:
             e = report[c]["first_exceedance"]
             unit = "" if report[c]["unit"] == "-" else f" {report[c]['unit']}"

@@ -58,7 +58,7 @@ from rclpy.node import Node
 from vrbi_msgs.msg import BridgeState, EndOfStream, GroundMotion, RunInfo, SinkReport
 
 from vrbi_ros.engine.studies.simulate import Simulation
-from vrbi_ros.io.messages import cdr_run_id_seq, end_of_stream_msg, ground_motion_to_msg, make_run_id, new_run_id
+from vrbi_ros.io.messages import cdr_stream_header, end_of_stream_msg, ground_motion_to_msg, make_run_id, new_run_id
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
 from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
@@ -109,7 +109,8 @@ class GroundMotionPublisher(Node):
         self._motion_pub = self.create_publisher(GroundMotion, GROUND_MOTION, STREAM_QOS)
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
         self._run_info_pub.publish(run_info_for(self.sim, self.run_id, self.run_name))
-        self.create_subscription(BridgeState, BRIDGE_STATE, self._on_ack, STREAM_QOS)
+        # raw: the acknowledgement is the seq only, read from the CDR bytes (nothing decoded)
+        self.create_subscription(BridgeState, BRIDGE_STATE, self._on_ack, STREAM_QOS, raw=True)
         self._started = not self.start_on         # the chain's end has answered sample 0
         self._start_sub = None
         if self.start_on:
@@ -131,17 +132,19 @@ class GroundMotionPublisher(Node):
                                + f", excitation {scenario.excitation.label()}")
 
     # ------------------------------------------------------------------ callbacks
-    def _on_ack(self, msg: BridgeState) -> None:
-        if not self.runs.accept(BRIDGE_STATE, msg.run_id):
+    def _on_ack(self, data: bytes) -> None:
+        head = cdr_stream_header(data)
+        if head is None or not self.runs.accept(BRIDGE_STATE, head[0]):
             return
-        if msg.seq > self._acked:
+        seq = head[1]
+        if seq > self._acked:
             if self._acked < 0 and self._t0 is None and self._started:
                 self._t0 = time.monotonic()      # the rate clock starts when the solver answers sample 0
-            self._acked = int(msg.seq)
+            self._acked = int(seq)
             self._pump()
 
     def _on_start(self, data: bytes) -> None:
-        got = cdr_run_id_seq(data)
+        got = cdr_stream_header(data)
         if self._started or got is None or not self.runs.accept(self.start_on, got[0]):
             return
         self._started = True
