@@ -12,7 +12,12 @@
    same observer process (so the clocks agree), p50 and p99.
 
 The observer is an rclpy node in this process on the same ROS_DOMAIN_ID (default: a random
-one in 150..199 to stay clear of other runs), started before the graph.
+one in 150..199 to stay clear of other runs), started before the graph, with the middleware
+profile every vrbi participant uses (as `vrbi monitor`).  It takes GroundMotion, ContactForces
+and WheelsetSafety raw (seq read from the CDR bytes) on rclpy's events executor: decoding the
+three streams on the Python executor made it lag behind the graph it measures (a p50 of
+~100 ms that was the observer's own).  It also reports GroundMotion -> ContactForces (the
+solver's step and the two hops) apart.
 
     .venv/bin/python benchmarks/bench_graph.py [--cars 15] [--duration 0]
 """

@@ -138,6 +138,30 @@ def test_publisher_window_waits_for_the_solver(harness):
             assert np.array_equal(a, b)
 
 
+def test_publisher_rate_clock_starts_when_the_chain_answers(harness):
+    """start_on /vrbi/wheelset_safety: the solver's answer to sample 0 alone does not start the
+    rate clock; another run's WheelsetSafety 0 does not either; this run's does, and the stream
+    then runs to its end.  A start_on that is not a stream is refused, naming it."""
+    from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher
+
+    samples = harness.listen(GroundMotion, Q.GROUND_MOTION)
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    ack = harness.publisher(BridgeState, Q.BRIDGE_STATE)
+    chain_end = harness.publisher(WheelsetSafety, Q.WHEELSET_SAFETY)
+    harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=0.1, rate=1.0, window=40,
+                run_id="chain-test", start_on=Q.WHEELSET_SAFETY)
+    assert harness.spin_until(lambda: samples)
+    ack.publish(BridgeState(run_id="chain-test", seq=0))
+    chain_end.publish(WheelsetSafety(run_id="another-run", seq=0))
+    harness.spin_for(0.5)
+    assert [m.seq for m in samples] == [0] and not eos
+    chain_end.publish(WheelsetSafety(run_id="chain-test", seq=0))
+    assert harness.spin_until(lambda: eos and len(samples) >= 21)
+    assert [m.seq for m in samples] == list(range(21)) and eos[0].reason == "completed"
+    with pytest.raises(ValueError, match="parameter start_on: '/vrbi/run_info' is not a stream"):
+        harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=0.1, start_on=Q.RUN_INFO)
+
+
 def sink_ack(sink, acked_seq, run_id="sinks-test", **kw):
     return M.sink_report_msg(run_id, 0, sink, "", time_s=0.0, acked_seq=acked_seq, streams={}, **kw)
 
@@ -485,3 +509,32 @@ def test_monitor_stops_on_a_sequence_gap(harness):
     end = eos_of(eos, Q.WHEELSET_SAFETY)[0]
     assert end.reason.startswith("error: derailment_monitor: sequence gap on /vrbi/contact_forces")
     assert end.total_count == 1 and monitor.exit_code == 1
+
+
+# ----------------------------------------------------------------------------- middleware settings
+def test_fastdds_profiles_are_written_once_and_yield_to_the_users(monkeypatch, tmp_path):
+    """use_fastdds_profiles writes the XML (well-formed: writers' heartbeat 100 ms, 10 initial
+    announcements) and names it in both of Fast DDS' variables; a profiles file the user names
+    already is left alone; the streaming nodes get the events executor."""
+    import xml.etree.ElementTree as ET
+
+    from vrbi_ros.nodes import events_executor
+
+    for v in Q.PROFILES_VARIABLES:
+        monkeypatch.delenv(v, raising=False)
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+    got = Q.use_fastdds_profiles()
+    assert set(got) == set(Q.PROFILES_VARIABLES) and len(set(got.values())) == 1
+    path = got[Q.PROFILES_VARIABLES[0]]
+    assert path.startswith(str(tmp_path)) and all(os.environ[v] == path for v in Q.PROFILES_VARIABLES)
+    ns = {"p": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.parse(path).getroot()
+    period = root.find("p:data_writer/p:times/p:heartbeatPeriod", ns)
+    assert int(period.find("p:sec", ns).text) == 0 and int(period.find("p:nanosec", ns).text) == 100_000_000
+    assert root.find(".//p:initialAnnouncements/p:count", ns).text == "10"
+    monkeypatch.setenv(Q.PROFILES_VARIABLES[0], "/my/own.xml")
+    monkeypatch.delenv(Q.PROFILES_VARIABLES[1])
+    assert Q.use_fastdds_profiles() == {} and os.environ[Q.PROFILES_VARIABLES[0]] == "/my/own.xml"
+    assert Q.PROFILES_VARIABLES[1] not in os.environ
+    from rclpy.experimental import EventsExecutor  # noqa: F401 - this rclpy has it
+    assert type(events_executor()).__name__ == "EventsExecutor"
