@@ -86,7 +86,10 @@ def observe_run(launch_args: list[str]) -> dict:
     summary = json.loads(out.stdout[out.stdout.index("{"):])
     gm, cf, ws = got["gm"], got["cf"], got["ws"]
     n = max(ws) + 1 if ws else 0
-    common = [i for i in range(n) if i in gm and i in ws]
+    # a sample whose ContactForces reached the observer before its GroundMotion was not timed: the
+    # observer had not matched the publisher yet (its GroundMotion came late, from the history)
+    late = {i for i in range(n) if i in gm and i in cf and cf[i] < gm[i]}
+    common = [i for i in range(n) if i in gm and i in ws and i not in late]
     lat = np.array([ws[i] - gm[i] for i in common])
     stream = (max(ws.values()) - min(gm.values())) if ws and gm else float("nan")
     stepping = (max(ws.values()) - min(ws.values())) if ws else float("nan")
@@ -94,6 +97,7 @@ def observe_run(launch_args: list[str]) -> dict:
             "launch_real_time_factor": summary.get("real_time_factor"),
             "simulated_time_s": summary["simulated_time_s"],
             "samples": n, "observer_missing": {"ground_motion": n - len(gm), "wheelset_safety": n - len(ws)},
+            "not_timed_observer_late": len(late),
             "messages_lost": summary["messages_lost"], "max_yq": summary["max_yq"],
             "latency_series": [(i, float(ws[i] - gm[i]), float(cf[i] - gm[i]) if i in cf else float("nan"))
                                for i in common],
@@ -132,7 +136,9 @@ def main() -> None:
             f.write("seq,latency_s,solver_latency_s\n" + "".join(f"{i},{v!r},{c!r}\n" for i, v, c in series))
     la = paced["latency_ms"]
     print(f"rate 1: GroundMotion -> WheelsetSafety latency p50 {la['p50']:.2f} ms, p99 {la['p99']:.2f} ms, "
-          f"max {la['max']:.2f} ms over {paced['samples']} samples; messages lost {paced['messages_lost']}")
+          f"max {la['max']:.2f} ms over {len(series)} of {paced['samples']} samples "
+          f"({paced['not_timed_observer_late']} not timed: the observer matched late); "
+          f"messages lost {paced['messages_lost']}")
     sl = paced["solver_latency_ms"]
     if sl:
         print(f"        of which GroundMotion -> ContactForces (the solver's step and hops) p50 {sl['p50']:.2f} ms, "
