@@ -69,11 +69,10 @@ completed run with every sample everywhere; 2 for bad input or a busy domain.
 
 Node processes get one BLAS thread each (OPENBLAS/OMP/MKL_NUM_THREADS=1 unless set): several
 busy processes with default OpenBLAS pools oversubscribe the cores.  They publish in Fast DDS'
-asynchronous mode (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` unless set; the
-single-process mode keeps the synchronous default, its gain there not measured): ``publish``
-queues the sample and returns, and Fast DDS' own thread sends
-it to every reader, so the solver's step is not held up by the sending to the monitor, the
-sinks and the launcher (:mod:`vrbi_ros.nodes.qos`, "Publishing").
+default synchronous mode (:mod:`vrbi_ros.nodes.qos`, "Publishing", says why; set
+``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` to try the other), read the middleware profile
+of :func:`vrbi_ros.nodes.qos.use_fastdds_profiles`, and the sinks run at a lower priority
+(:data:`SINK_NICENESS`).
 
 ``--param NODE:NAME=VALUE`` sets one node's parameter (repeatable; VALUE is YAML), e.g.
 ``rerun_logger:delay_per_message_s=0.01`` (a slow sink, for tests).
@@ -108,10 +107,6 @@ from .network import add_network_options, apply_network_options
 #: processes, and OpenBLAS threads oversubscribing the cores slow the solver's step by up to 50x
 #: (measured on 2 cores: 124 ms against 2.3 ms per step of 15 cars).
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-#: middleware settings of every node, unless set in the environment: publish() hands the sample
-#: to Fast DDS' sending thread instead of sending it to every reader itself (measured on 2 loaded
-#: cores, 4 readers of 5.5 kB: 0.40 -> 0.09 ms of wall time per publish; docs/benchmarks.md)
-MIDDLEWARE_VARIABLES = {"RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
 END_GRACE_S = 30.0       # [s] for the sinks to finish after the end of the run, without progress
 STOP_GRACE_S = 10.0      # [s] after SIGINT before SIGKILL
 SETTLE_S = 3.0           # [s] for stragglers after every EndOfStream has arrived
@@ -673,8 +668,6 @@ class _MultiProcess:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         for var in BLAS_THREAD_VARIABLES:
             env.setdefault(var, "1")
-        for var, value in MIDDLEWARE_VARIABLES.items():
-            env.setdefault(var, value)
         cmd = [sys.executable, "-m", spec.module, "--ros-args", "--params-file", str(params)]
         self.procs[spec.name] = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=out,
                                                  stderr=subprocess.STDOUT if out else None,

@@ -342,10 +342,10 @@ def events_executor():
     else a ``SingleThreadedExecutor``.  The streaming nodes (publisher, solver, monitor) wake for
     every message; the Python executor rebuilds its wait set in Python on each wake-up, which at
     200 samples a second cost the publisher alone about a quarter of a core (rate 1, py-spy: 43 %
-    of its samples in ``_wait_for_ready_callbacks``).  With the events executor the same run took
-    5.9 s of CPU less over the graph and its latency p50 fell from about 100 ms to 4 ms
-    (docs/benchmarks.md, 2026-12-16).  The sinks keep the Python executor: they take backlogs
-    (:func:`spin_ready`), which the events executor does not offer."""
+    of its samples in ``_wait_for_ready_callbacks``).  With the events executor (and the other
+    changes of that afternoon) the publisher took 0.14 instead of 0.28 of a core, the monitor 0.24
+    instead of 0.39 (docs/benchmarks.md, 2026-12-16 afternoon).  The sinks keep the Python
+    executor: they take backlogs (:func:`spin_ready`), which the events executor does not offer."""
     try:
         from rclpy.experimental import EventsExecutor
     except ImportError:                                  # pragma: no cover - older rclpy

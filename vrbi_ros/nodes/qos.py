@@ -72,10 +72,14 @@ with 1500 samples kept publishes as fast as a volatile KEEP_LAST one).  In Fast 
 matched reader (shared-memory transport between local processes, no data-sharing: the types
 are unbounded), waking each reader's receiving thread; on two busy cores that wall time (0.4 ms
 for 4 readers of 5.5 kB, against 0.1 ms of its own CPU) grows with the load, as the readers'
-processes run in between.  The launcher therefore runs every node in the *asynchronous* mode
-(``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS``, :mod:`vrbi_ros.cli.launch`): ``publish``
-queues the sample and Fast DDS' sending thread delivers it, so the solver goes on stepping
-(the node processes of the multi-process graph; `--single-process` keeps the synchronous mode).
+processes run in between.  The *asynchronous* mode (``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS``)
+instead queues the sample for Fast DDS' sending thread, and a ``publish`` alone is cheaper
+(0.09 ms); the launcher used it for a while.  End to end it is not: it adds a hand-off to
+another thread per sample on a machine already switching ~100 times per sample, and in six
+alternated rate-1 runs of the graph (events executor, 2 cores) the synchronous mode gave a
+latency p50 / p99 of 6.0 / 84 ms (medians) against 15 / 127 ms, and ``--max-speed`` 1.47x
+against 1.35x (docs/benchmarks.md, 2026-12-16 afternoon).  So the nodes publish synchronously
+(Fast DDS' default; the environment may still choose the other mode).
 Nothing is lost either way: the samples are still reliable and kept until acknowledged.
 
 End of a run
