@@ -135,7 +135,6 @@ GRAPH = (
     NodeSpec("ground_motion_publisher", "vrbi_ros.nodes.ground_motion_publisher", "GroundMotionPublisher", False),
 )
 SOURCE = "ground_motion_publisher"
-WHEELSET_SAFETY_TOPIC = "/vrbi/wheelset_safety"   # = vrbi_ros.nodes.qos.WHEELSET_SAFETY (rclpy not loaded here)
 
 
 def add_parser(sub) -> None:
@@ -235,6 +234,7 @@ def _plan(args) -> Plan:
     from vrbi_ros.engine.vehicle import load_vehicle
     from vrbi_ros.io.messages import make_run_id, new_run_id
     from vrbi_ros.nodes import criteria_parameter, excitation_parameter
+    from vrbi_ros.nodes.qos import WHEELSET_SAFETY
 
     from .simulate import _scenario
 
@@ -295,7 +295,7 @@ def _plan(args) -> Plan:
         "yq_filter_hz": float(sc.yq_filter_hz),      # for the monitor
         "run_id": run_id, "run_name": run_name, "rate": rate, "window": int(args.window),
         "sinks": ",".join(plan.sinks),               # the publisher's flow control waits for them too
-        "start_on": WHEELSET_SAFETY_TOPIC,           # the rate clock starts when the monitor answers sample 0
+        "start_on": WHEELSET_SAFETY,                 # the rate clock starts when the monitor answers sample 0
     }
     if sc.fade_in_s is not None:                     # processing, only when the scenario sets it
         plan.params["fade_in_s"] = float(sc.fade_in_s)
@@ -511,12 +511,15 @@ def _observer_node(run_id: str):
             if topic == DIAGNOSTICS:
                 ids = {s.hardware_id for s in msg.status}
                 return not ids or self.run_id in ids or "" in ids   # a node's first status may precede its run
-            rid = msg.run_id
+            if topic == RUN_INFO and msg.run_id != self.run_id and msg.run_name:
+                self.foreign_names[msg.run_id] = msg.run_name
+            return self._own(msg.run_id)
+
+        def _own(self, rid: str) -> bool:
+            """This run's message (True), or another run's (counted as foreign)."""
             if rid == self.run_id:
                 return True
             self.foreign[rid] = self.foreign.get(rid, 0) + 1
-            if topic == RUN_INFO and msg.run_name:
-                self.foreign_names[rid] = msg.run_name
             return False
 
         def _on_raw(self, topic: str, data: bytes, info) -> None:
@@ -526,8 +529,7 @@ def _observer_node(run_id: str):
             if head is None:
                 return
             rid, seq, time_s = head
-            if rid != self.run_id:
-                self.foreign[rid] = self.foreign.get(rid, 0) + 1
+            if not self._own(rid):
                 return
             self.counts[topic] += 1
             self.tallies[topic].add(seq)

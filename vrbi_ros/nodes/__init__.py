@@ -367,9 +367,9 @@ def run_node(node_class, args=None, *, flush_timeout_s: float = 10.0) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    name = getattr(node_class, "NODE_NAME", node_class.__name__)
     from vrbi_ros.nodes.qos import use_fastdds_profiles
 
+    name = getattr(node_class, "NODE_NAME", node_class.__name__)
     use_fastdds_profiles()                       # quick discovery and repair (vrbi_ros.nodes.qos)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     received: list[int] = []

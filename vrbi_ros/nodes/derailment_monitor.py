@@ -98,8 +98,9 @@ class DerailmentMonitor(Node):
         self._upstream_reason = ""
 
         # the filter design of the first sample is looked up in the set-up cache, keyed by the
-        # library versions: loaded now, or the first samples wait for it (~0.25 s measured: the
-        # WheelsetSafety of the first ~30 samples at rate 1 lagged 100-140 ms behind the stream)
+        # library versions: read now, not when the first sample waits for it (when that lookup
+        # imported numba, 0.25 s, the WheelsetSafety of the first ~30 samples at rate 1 lagged
+        # 100-140 ms behind the stream)
         setup_cache.prepare()
         self._safety_pub = self.create_publisher(WheelsetSafety, WHEELSET_SAFETY, STREAM_QOS)
         self._status_pub = self.create_publisher(DerailmentStatus, DERAILMENT_STATUS, STATUS_QOS)

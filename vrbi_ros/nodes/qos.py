@@ -185,9 +185,10 @@ def keep_all(qos: QoSProfile) -> QoSProfile:
                       liveliness=qos.liveliness, liveliness_lease_duration=qos.liveliness_lease_duration)
 
 
-#: Fast DDS XML profile of the launcher's nodes (:func:`write_fastdds_profiles`): every data
+#: Fast DDS XML profile of every vrbi participant (:func:`use_fastdds_profiles`): every data
 #: writer announces what it holds unacknowledged (a heartbeat) 100 ms after the last one instead
-#: of Fast DDS' default 3 s, and 5 ms after a reader matches instead of 12 ms.  Why: a reader
+#: of Fast DDS' default 3 s, and 5 ms after a reader matches instead of 12 ms; every participant
+#: announces itself 10 times 50 ms apart when it starts (Fast DDS: 5 times, 100 ms).  Why: a reader
 #: that matches the writer after the writer matched it (discovery completes on the two sides at
 #: different moments) discards the samples that came first - an unknown writer's - and asks
 #: for them again only when the next heartbeat arrives.  With the default period the first
@@ -196,7 +197,8 @@ def keep_all(qos: QoSProfile) -> QoSProfile:
 #: with 100 ms it waits at most about that.  A writer whose samples are all acknowledged sends
 #: no periodic heartbeat, so an idle graph costs nothing more.  The QoS of every entity
 #: (reliability, durability, history) is still the one rmw_fastrtps sets from this module's
-#: profiles; only the writers' timing comes from here.
+#: profiles; only the timing comes from here.  Discovery's own endpoints keep Fast DDS' timing:
+#: a first sample can still wait 0.1-3 s for a late discovery (docs/benchmarks.md).
 FASTDDS_PROFILES_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="vrbi_participant" is_default_profile="true">

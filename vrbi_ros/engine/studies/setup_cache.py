@@ -131,13 +131,19 @@ def code_digest() -> str:
 
 @functools.lru_cache(maxsize=None)
 def _libraries() -> dict:
-    """The library versions every key holds (once per process: importing numba for its version
-    takes about 0.1 s)."""
-    try:
-        import numba
-        numba_version = numba.__version__
-    except ImportError:                                   # pragma: no cover
-        numba_version = None
+    """The library versions every key holds (once per process).  numba's is read from its
+    installed metadata unless numba is loaded already: importing it for the version alone took
+    0.3 s, the metadata 0.04 s (a process that never steps, e.g. the derailment monitor, keys its
+    filter design by it)."""
+    loaded = sys.modules.get("numba")
+    if loaded is not None:
+        numba_version = loaded.__version__
+    else:
+        from importlib import metadata
+        try:
+            numba_version = metadata.version("numba")
+        except metadata.PackageNotFoundError:             # pragma: no cover
+            numba_version = None
     return {"python": sys.version.split()[0], "numpy": np.__version__, "scipy": scipy.__version__,
             "numba": numba_version, "machine": platform.machine()}
 
@@ -490,8 +496,8 @@ def _write_npz(path: Path, manifest: dict, arrays: dict) -> None:
 
 
 def prepare() -> None:
-    """Load now what the first :func:`remembered` call would otherwise load (the library versions
-    of its key): for a node that must answer its first sample without that 0.1-0.2 s pause."""
+    """Read now what the first :func:`remembered` call would otherwise read (the library versions
+    of its key): for a node that must answer its first sample without that pause."""
     _libraries()
 
 
