@@ -782,8 +782,9 @@ class _OutputRows:
             i = part.index[np.where(full < 0, full + ndof, full)]
             return np.where(i >= 0, i, part.n)
 
-        self.mid_valid = mid >= 0
-        self.mid_rows = at(mid[self.mid_valid])
+        valid = mid >= 0
+        self.mid_pos = np.flatnonzero(valid)              # the midspan outputs the part can hold
+        self.mid_rows = at(mid[valid])
         kink = []
         for name in ("left", "right"):
             inside, outside = kink_nodes[name]
@@ -794,7 +795,7 @@ class _OutputRows:
         if order.size != nb:
             return self
         bounds = np.cumsum([0] + [int((system.ballast_region == r).sum()) for r in REGIONS])
-        self.bounds = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        self.bounds = np.stack([bounds[:-1], bounds[1:]], axis=1).astype(np.int64)   # (regions, 2) rows
         cols = part.dofs
         B = sp.vstack([system.ballast_lateral.tocsr()[order][:, cols],
                        system.ballast_vertical.tocsr()[order][:, cols]], format="csr")
@@ -817,12 +818,9 @@ class _OutputRows:
             sub[:nb], sub[nb:] = ug[2], ug[1]
         else:
             sub = self.S @ self.zoned(ug)
-        if not hasattr(self, "_mid_pos"):
-            self._mid_pos = np.flatnonzero(self.mid_valid)
-            self._bounds = np.array(self.bounds, dtype=np.int64).reshape(-1, 2)
         md, ma, kink, regions = np.empty(4), np.empty(4), np.empty((2, 2)), np.empty((len(self.bounds), 2))
-        kernels.bridge_outputs(st._state(), n, self.a0, self._mid_pos, self.mid_rows, self.kink_rows, self.B.indptr,
-                               self.B.indices, self.B.data, sub, nb, self._bounds, md, ma, kink, regions)
+        kernels.bridge_outputs(st._state(), n, self.a0, self.mid_pos, self.mid_rows, self.kink_rows, self.B.indptr,
+                               self.B.indices, self.B.data, sub, nb, self.bounds, md, ma, kink, regions)
         lat_max, ver_max = regions.max(axis=0)
         return md, ma, float(lat_max), float(ver_max), regions, kink
 
