@@ -133,9 +133,8 @@ def for_workers(batch: MapBatch) -> MapBatch:
     for run in batch.runs:
         sc = run.scenario
         ex = sc.excitation
-        zones = {z: getattr(ex, z) for z in ZONES}
-        zones = {z: dataclasses.replace(v, record=_absolute(v.record)) for z, v in zones.items()
-                 if _absolute(v.record) != v.record}
+        sent = {z: (getattr(ex, z), _absolute(getattr(ex, z).record)) for z in ZONES}
+        zones = {z: dataclasses.replace(v, record=path) for z, (v, path) in sent.items() if path != v.record}
         changes = {"record": _absolute(sc.record), "vertical_record": _absolute(sc.vertical_record),
                    "vehicle": _absolute(sc.vehicle, VEHICLE_PRESETS), "track_bridge": _absolute(sc.track_bridge)}
         changes = {k: v for k, v in changes.items() if v != getattr(sc, k)}
