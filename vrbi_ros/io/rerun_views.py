@@ -348,9 +348,10 @@ class RerunViews:
         n = cars * per_car
         vertical = _array(_get(msg, "vertical_force_n")).reshape(n, 2)
         lateral = _array(_get(msg, "lateral_force_n")).reshape(n, 2)
-        paths = _wheelset_paths(n, per_car)
-        self._rows(tuple(f"forces/vertical/{p}" for p in paths), t, vertical, names=[f"V {s} [N]" for s in _SIDES])
-        self._rows(tuple(f"forces/lateral/{p}" for p in paths), t, lateral, names=[f"H {s} [N]" for s in _SIDES])
+        self._rows(_wheelset_entities("forces/vertical", n, per_car), t, vertical,
+                   names=[f"V {s} [N]" for s in _SIDES])
+        self._rows(_wheelset_entities("forces/lateral", n, per_car), t, lateral,
+                   names=[f"H {s} [N]" for s in _SIDES])
         self._positions = _array(_get(msg, "wheelset_position_m"))[:n]
         self._cars, self._per_car = cars, per_car
         self._count("ContactForces")
@@ -360,7 +361,7 @@ class RerunViews:
         cars, per_car = int(_get(msg, "cars")), int(_get(msg, "wheelsets_per_car"))
         n = cars * per_car
         yq = _array(_get(msg, "yq"))[:n]
-        self._rows(tuple(f"yq/{p}" for p in _wheelset_paths(n, per_car)), t, yq.reshape(n, 1))
+        self._rows(_wheelset_entities("yq", n, per_car), t, yq.reshape(n, 1))
         self._row("yq/limits/possible_derailment", t, [YQ_SAFE_LIMIT],
                   names=[f"possible derailment ({YQ_SAFE_LIMIT:g})"], color=LEVEL_COLORS[1], width=2.0)
         self._row("yq/limits/derailment", t, [YQ_DERAILMENT_LIMIT],
@@ -737,6 +738,12 @@ def _wheelset_path(index: int, per_car: int) -> str:
 def _wheelset_paths(n: int, per_car: int) -> tuple:
     """:func:`_wheelset_path` of wheelsets 0 .. n - 1."""
     return tuple(_wheelset_path(i, per_car) for i in range(n))
+
+
+@functools.lru_cache(maxsize=16)
+def _wheelset_entities(prefix: str, n: int, per_car: int) -> tuple:
+    """``prefix/<wheelset path>`` of wheelsets 0 .. n - 1 (built once, not for every message)."""
+    return tuple(f"{prefix}/{p}" for p in _wheelset_paths(n, per_car))
 
 
 def _loopback(bind: str) -> str:
