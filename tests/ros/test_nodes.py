@@ -160,6 +160,12 @@ def test_publisher_rate_clock_starts_when_the_chain_answers(harness):
     assert [m.seq for m in samples] == list(range(21)) and eos[0].reason == "completed"
     with pytest.raises(ValueError, match="parameter start_on: '/vrbi/run_info' is not a stream"):
         harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=0.1, start_on=Q.RUN_INFO)
+    # the refused node left nothing on the domain: a late-joining RunInfo reader gets the latched
+    # RunInfo of chain-test and no other (a leaked one had made the solver tests adopt its run)
+    infos = harness.listen(RunInfo, Q.RUN_INFO, Q.LATCHED_QOS)
+    assert harness.spin_until(lambda: infos)
+    harness.spin_for(0.5)
+    assert [m.run_id for m in infos] == ["chain-test"]
 
 
 def sink_ack(sink, acked_seq, run_id="sinks-test", **kw):

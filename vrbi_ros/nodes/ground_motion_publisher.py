@@ -85,6 +85,10 @@ class GroundMotionPublisher(Node):
                                 "solver's BridgeState")
         sinks = declare(self, "sinks", "", "sinks whose SinkReport acked_seq also paces the stream, comma-separated "
                         "(e.g. mcap_recorder,rerun_logger); '' = none")
+        if self.start_on and self.start_on not in STREAMS:   # refused before any entity exists: a node
+            # that raises here must leave nothing on the domain (no latched RunInfo of a run never streamed)
+            raise ValueError(f"parameter start_on: {self.start_on!r} is not a stream of the graph "
+                             f"({', '.join(STREAMS)})")
         scenario = scenario_from_parameters(self)
         # the engine's aligned motion and step count: planning only (build=False), the samples and
         # the RunInfo are those of the full Simulation (bit-identical) without assembling the
@@ -114,9 +118,6 @@ class GroundMotionPublisher(Node):
         self._started = not self.start_on         # the chain's end has answered sample 0
         self._start_sub = None
         if self.start_on:
-            if self.start_on not in STREAMS:
-                raise ValueError(f"parameter start_on: {self.start_on!r} is not a stream of the graph "
-                                 f"({', '.join(STREAMS)})")
             # raw: only run_id and seq are read (from the CDR bytes), nothing is decoded
             self._start_sub = self.create_subscription(topic_types()[self.start_on], self.start_on, self._on_start,
                                                        STREAM_QOS, raw=True)
