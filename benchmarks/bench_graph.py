@@ -43,8 +43,7 @@ from vrbi_ros.engine.threads import THREAD_VARIABLES  # noqa: E402
 def observe_run(launch_args: list[str]) -> dict:
     import rclpy
 
-    from vrbi_msgs.msg import ContactForces, GroundMotion, WheelsetSafety
-    from vrbi_ros.io.messages import cdr_stream_header
+    from vrbi_ros.io.messages import cdr_batch_header
     from vrbi_ros.nodes import events_executor, qos
 
     qos.use_fastdds_profiles()       # as `vrbi monitor` does (quick discovery and repair)
@@ -54,14 +53,16 @@ def observe_run(launch_args: list[str]) -> dict:
     def stamp(into):
         def receive(data: bytes) -> None:  # raw: the receive time and seq only, nothing decoded (the
             now = time.monotonic()        # observer must not lag behind what it measures)
-            into.setdefault(cdr_stream_header(data)[1], now)
+            _, seq, _, count, _ = cdr_batch_header(data)   # every sample of a batch arrives with it
+            for i in range(seq, seq + count):
+                into.setdefault(i, now)
         return receive
 
     try:
         node = rclpy.create_node("bench_observer")
-        for key, cls, topic in (("gm", GroundMotion, qos.GROUND_MOTION), ("cf", ContactForces, qos.CONTACT_FORCES),
-                                ("ws", WheelsetSafety, qos.WHEELSET_SAFETY)):
-            node.create_subscription(cls, topic, stamp(got[key]), qos.STREAM_QOS, raw=True)
+        types = qos.topic_types()
+        for key, topic in (("gm", qos.GROUND_MOTION), ("cf", qos.CONTACT_FORCES), ("ws", qos.WHEELSET_SAFETY)):
+            node.create_subscription(types[topic], topic, stamp(got[key]), qos.STREAM_QOS, raw=True)
         ex = events_executor()
         ex.add_node(node)
         stop = threading.Event()

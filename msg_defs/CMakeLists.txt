@@ -60,6 +60,10 @@ set(msg_files
   "msg/CriterionStatus.msg"
   "msg/SinkReport.msg"
   "msg/RunEnd.msg"
+  "msg/GroundMotionBatch.msg"
+  "msg/ContactForcesBatch.msg"
+  "msg/BridgeStateBatch.msg"
+  "msg/WheelsetSafetyBatch.msg"
 )
 
 rosidl_generate_interfaces(${PROJECT_NAME}

@@ -90,7 +90,11 @@ def test_definition_is_msg_file_plus_nested(name):
     assert len(nested) == len(set(nested))
     if "stamp" in own:
         assert "builtin_interfaces/Time" in nested
-    assert ("geometry_msgs/Vector3" in nested) == ("geometry_msgs/Vector3" in own)
+    # directly or through a nested vrbi type (a batch's samples)
+    vector3_inside = "geometry_msgs/Vector3" in own or any(
+        "geometry_msgs/Vector3" in (MSG_DIR / f"{n.split('/')[-1]}.msg").read_text()
+        for n in nested if n.startswith("vrbi_msgs/"))
+    assert ("geometry_msgs/Vector3" in nested) == vector3_inside
     assert all(f"MSG: {n}\n" in text and ("=" * 80 + f"\nMSG: {n}") in text for n in nested)
 
 

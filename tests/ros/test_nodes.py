@@ -57,6 +57,7 @@ class Harness:
         self.executor.add_node(self.node)
         self.nodes = []
         self.received: dict[str, list] = {}
+        self.batches: dict[str, list] = {}      # stream -> the batches received
 
     def add(self, cls, **params):
         node = cls(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
@@ -65,12 +66,22 @@ class Harness:
         return node
 
     def listen(self, msg_type, topic, qos=Q.STREAM_QOS) -> list:
+        """Messages of ``topic`` as they arrive; of a stream, its samples (batches checked and unpacked)."""
         box = self.received.setdefault(topic, [])
-        self.node.create_subscription(msg_type, topic, box.append, qos)
+        if topic in Q.STREAMS:
+            assert Q.sample_types()[topic] is msg_type
+            self.batches.setdefault(topic, [])
+            self.node.create_subscription(Q.topic_types()[topic], topic,
+                                          lambda b: (self.batches[topic].append(b), box.extend(M.batch_samples(b))), qos)
+        else:
+            self.node.create_subscription(msg_type, topic, box.append, qos)
         return box
 
     def publisher(self, msg_type, topic):
-        return self.node.create_publisher(msg_type, topic, Q.qos_for(topic))
+        """A publisher of ``topic``; of a stream, one that sends each sample as a batch of one."""
+        pub = self.node.create_publisher(Q.topic_types()[topic] if topic in Q.STREAMS else msg_type, topic,
+                                         Q.qos_for(topic))
+        return _OneSampleBatches(pub) if topic in Q.STREAMS else pub
 
     def spin_until(self, done, timeout: float = TIMEOUT_S) -> bool:
         deadline = time.monotonic() + timeout
@@ -89,6 +100,14 @@ class Harness:
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
+
+
+class _OneSampleBatches:
+    def __init__(self, pub):
+        self.pub = pub
+
+    def publish(self, sample) -> None:
+        self.pub.publish(M.batch_msg([sample]))
 
 
 @pytest.fixture
@@ -287,8 +306,9 @@ def test_publisher_rate_paces_the_stream(harness):
     from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher
 
     arrivals = []
-    harness.node.create_subscription(GroundMotion, Q.GROUND_MOTION,
-                                     lambda m: arrivals.append((m.seq, time.monotonic())), Q.STREAM_QOS)
+    harness.node.create_subscription(Q.topic_types()[Q.GROUND_MOTION], Q.GROUND_MOTION,
+                                     lambda b: arrivals.extend((m.seq, time.monotonic()) for m in b.samples),
+                                     Q.STREAM_QOS)
     eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
     harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=0.3, rate=1.0, window=0)
     assert harness.spin_until(lambda: eos and len(arrivals) >= 61)
@@ -297,7 +317,56 @@ def test_publisher_rate_paces_the_stream(harness):
     assert 0.3 * 0.9 <= span < 5.0, span
 
 
+def test_publisher_batches_what_it_releases(harness):
+    """rate 0 (as fast as acknowledged), window 40, batch 16: the 40 samples the window releases
+    at once (seq 0..39) go out as batches of 16, 16 and 8; an acknowledgement of seq 39 (a
+    BridgeState batch of seq 37..39) releases 40..79 as the next three."""
+    from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher
+
+    samples = harness.listen(GroundMotion, Q.GROUND_MOTION)
+    ack = harness.node.create_publisher(Q.topic_types()[Q.BRIDGE_STATE], Q.BRIDGE_STATE, Q.STREAM_QOS)
+    harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=1.0, rate=0.0, window=40, batch=16,
+                run_id="batch-test")
+    assert harness.spin_until(lambda: len(samples) >= 40)
+    harness.spin_for(0.3)
+    batches = harness.batches[Q.GROUND_MOTION]
+    assert [(b.seq, b.count) for b in batches] == [(0, 16), (16, 16), (32, 8)]
+    assert [m.seq for m in samples] == list(range(40))
+    assert all(b.time_s == b.samples[0].time_s and b.last_time_s == b.samples[-1].time_s for b in batches)
+    ack.publish(M.batch_msg([BridgeState(run_id="batch-test", seq=i) for i in (37, 38, 39)]))
+    assert harness.spin_until(lambda: len(samples) >= 80)
+    harness.spin_for(0.3)
+    assert [(b.seq, b.count) for b in batches[3:]] == [(40, 16), (56, 16), (72, 8)]
+
+
 # ----------------------------------------------------------------------------- vrbi_solver
+def test_solver_answers_a_batch_with_one_batch(harness):
+    """A GroundMotionBatch of samples 0..4: one ContactForcesBatch and one BridgeStateBatch of
+    seq 0..4 come back; then a batch whose count disagrees with its samples stops the solver,
+    the reason naming it."""
+    from vrbi_ros.nodes.vrbi_solver import VrbiSolver
+
+    forces = harness.listen(ContactForces, Q.CONTACT_FORCES)
+    bridge = harness.listen(BridgeState, Q.BRIDGE_STATE)
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    sc, sim = short_run()
+    solver = harness.add(VrbiSolver, scenario="resting_car", duration_s=0.1)
+    harness.publisher(RunInfo, Q.RUN_INFO).publish(run_info_for(sim, "batch-run"))
+    gm = harness.node.create_publisher(Q.topic_types()[Q.GROUND_MOTION], Q.GROUND_MOTION, Q.STREAM_QOS)
+    msgs = [M.ground_motion_to_msg(i, i * sim.dt, *sim.motion.sample(i), run_id="batch-run") for i in range(7)]
+    gm.publish(M.batch_msg(msgs[:5]))
+    assert harness.spin_until(lambda: len(forces) >= 5 and len(bridge) >= 5)
+    assert [(b.seq, b.count) for b in harness.batches[Q.CONTACT_FORCES]] == [(0, 5)]
+    assert [(b.seq, b.count) for b in harness.batches[Q.BRIDGE_STATE]] == [(0, 5)]
+    bad = M.batch_msg(msgs[5:7])
+    bad.count = 3
+    gm.publish(bad)
+    assert harness.spin_until(lambda: solver.done and len(eos_of(eos, Q.CONTACT_FORCES)))
+    reason = eos_of(eos, Q.CONTACT_FORCES)[0].reason
+    assert solver.exit_code == 1 and "/vrbi/ground_motion: GroundMotionBatch seq 5: count 3 but 2 sample(s)" in reason
+
+
+
 @pytest.mark.parametrize("field, value, named", [("cars", 2, "cars 2"), ("vehicle", "paper", "vehicle 'paper'"),
                                                  ("criteria_json", '{"yq": 1.2}', "criteria_json")])
 def test_solver_rejects_a_run_info_of_another_scenario(harness, field, value, named):

@@ -1,7 +1,9 @@
 """The mcap_recorder and rerun_logger nodes as processes, fed by a publisher in this test process.
 
 The test publishes every topic of vrbi_ros.nodes.qos.TOPICS (with its profile) as raw CDR
-bytes, serialized once and kept, so the bag can be compared byte for byte with what was sent:
+bytes, serialized once and kept, so the bag can be compared byte for byte with what was sent
+(the streams in batches of BATCH samples, which the bag holds one record per sample: compared
+field by field):
 RunInfo, STEPS samples of each stream, diagnostics, two DerailmentStatus, then the
 EndOfStream of every stream with the final status just before the last one, as the graph does.
 Both nodes must then finish by themselves (exit 0) with a final SinkReport accounting for every
@@ -37,10 +39,12 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 
 import vrbi_msg_samples as S  # noqa: E402
+from vrbi_ros.io import messages as M  # noqa: E402
 from vrbi_ros.io.mcap_io import BagReader, TruncatedBagError, summarize  # noqa: E402
 from vrbi_ros.nodes import qos  # noqa: E402
 
 STEPS = 40
+BATCH = 3          # samples per published stream batch (40 = 13 batches of 3 and one of 1)
 OTHER_RUN = "another-run-on-the-same-domain"
 TIMEOUT_S = 40.0
 ROOT = Path(__file__).resolve().parents[2]
@@ -49,6 +53,29 @@ ROOT = Path(__file__).resolve().parents[2]
 def on_the_wire(data: bytes) -> bytes:
     """A payload as a subscriber receives it: zero-padded to a multiple of 4 bytes."""
     return data + b"\0" * (-len(data) % 4)
+
+
+def recorded_as_sent(reader, topic: str, sent: list) -> tuple[bool, str]:
+    """Are the bag's messages of ``topic`` what was sent?  Byte for byte as delivered
+    (:func:`on_the_wire`); a stream's, one record per sample of the batches sent, each equal field
+    by field to the sample (the recorder serializes each sample of a batch on its own, and the
+    CDR alignment padding of a fresh serialization is uninitialised, so bytes cannot be compared)."""
+    from rclpy.serialization import deserialize_message
+
+    got = [m.data for m in reader.messages(topic)]
+    if len(got) != len(sent):
+        return False, f"{topic}: {len(got)} recorded, {len(sent)} sent"
+    if topic not in qos.STREAMS:
+        same = got == [on_the_wire(d) for d in sent]
+        return same, "" if same else f"{topic}: bytes differ"
+    cls = qos.sample_types()[topic]
+    assert reader.topics[topic] == qos.SAMPLE_TYPES[topic].replace("/", "/msg/")
+    for i, (data, msg) in enumerate(zip(got, sent)):
+        try:
+            S.assert_msg_equal(msg, deserialize_message(data, cls))
+        except AssertionError as exc:
+            return False, f"{topic}: record {i}: {exc}"
+    return True, ""
 
 
 def start_node(module: str, *params: str) -> subprocess.Popen:
@@ -96,7 +123,8 @@ class Publisher:
         types = qos.topic_types()
         self.pubs = {topic: self.node.create_publisher(types[topic], topic, deep(profile))
                      for topic, (_, profile) in qos.TOPICS.items()}
-        self.sent: dict[str, list[bytes]] = {topic: [] for topic in self.pubs}
+        self.sent: dict[str, list] = {topic: [] for topic in self.pubs}   # bytes; a stream's: its samples
+        self.pending: dict[str, list] = {topic: [] for topic in qos.STREAMS}
 
     def wait_for_subscribers(self, counts: dict[str, int], procs=(), timeout: float = TIMEOUT_S) -> bool:
         """Until each topic has ``counts[topic]`` subscribers; False on timeout or if a process died."""
@@ -108,9 +136,23 @@ class Publisher:
         return False
 
     def publish(self, topic: str, msg) -> None:
+        """Non-stream topics: sent now (bytes remembered).  A stream's sample: collected, sent in
+        batches of ``BATCH`` (:meth:`flush` sends the rest; the samples are remembered)."""
+        if topic in qos.STREAMS:
+            self.pending[topic].append(msg)
+            self.sent[topic].append(msg)
+            if len(self.pending[topic]) >= BATCH:
+                self.flush(topic)
+            return
         data = serialize_message(msg)
         self.pubs[topic].publish(data)
         self.sent[topic].append(data)
+
+    def flush(self, *topics: str) -> None:
+        for topic in topics or qos.STREAMS:
+            if self.pending[topic]:
+                self.pubs[topic].publish(M.batch_msg(self.pending[topic]))
+                self.pending[topic] = []
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -126,7 +168,7 @@ def publish_run(pub: Publisher, steps: int = STEPS, *, end: bool = True, foreign
     def other(topic, msg):
         if foreign:
             msg.run_id = OTHER_RUN
-            pub.pubs[topic].publish(msg)
+            pub.pubs[topic].publish(M.batch_msg([msg]) if topic in qos.STREAMS else msg)
 
     other(qos.RUN_INFO, S.run_info())
     pub.publish(qos.RUN_INFO, S.run_info())
@@ -152,6 +194,7 @@ def publish_run(pub: Publisher, steps: int = STEPS, *, end: bool = True, foreign
                                                             hardware_id=S.RUN_ID)])
             diag.header.stamp = S.stamp_of(t)
             pub.publish(qos.DIAGNOSTICS, diag)
+    pub.flush()
     if not end:
         return
     for stream in (qos.GROUND_MOTION, qos.CONTACT_FORCES, qos.BRIDGE_STATE):
@@ -226,13 +269,12 @@ def test_recorder_stores_every_message_byte_for_byte(graph_run):
     sent = graph_run["sent"]
     assert set(reader.topics) == set(qos.TOPICS)
     for topic, (type_name, _) in qos.TOPICS.items():
-        package, name = type_name.split("/")
+        package, name = qos.SAMPLE_TYPES.get(topic, type_name).split("/")   # a stream: its samples
         assert reader.topics[topic] == f"{package}/msg/{name}"
         if topic == qos.SINK_REPORT:                    # the sinks' own final reports (next test)
             continue
-        got = [m.data for m in reader.messages(topic)]
-        assert got == [on_the_wire(d) for d in sent[topic]], (
-            f"{topic}: {len(got)} recorded, {len(sent[topic])} published, or bytes differ")
+        ok, why = recorded_as_sent(reader, topic, sent[topic])
+        assert ok, why
     summary = summarize(graph_run["bag"])
     for stream in qos.STREAMS:
         assert summary.topics[stream].count == STEPS and summary.topics[stream].lost == 0
@@ -306,8 +348,8 @@ def test_recorder_sigkill_leaves_a_readable_bag(tmp_path):
         BagReader(bag)
     reader = BagReader(bag, allow_truncated=True)
     for topic, sent in pub.sent.items():
-        got = [m.data for m in reader.messages(topic)]
-        assert got == [on_the_wire(d) for d in sent], f"{topic}: {len(got)} of {len(sent)} readable after SIGKILL"
+        ok, why = recorded_as_sent(reader, topic, sent)
+        assert ok, f"after SIGKILL: {why}"
 
 
 def test_recorder_sigint_finishes_the_bag(tmp_path):
@@ -327,7 +369,8 @@ def test_recorder_sigint_finishes_the_bag(tmp_path):
     assert recorder.returncode == 130, log
     reader = BagReader(bag)
     assert reader.complete
-    assert [m.data for m in reader.messages(qos.GROUND_MOTION)] == [on_the_wire(d) for d in pub.sent[qos.GROUND_MOTION]]
+    ok, why = recorded_as_sent(reader, qos.GROUND_MOTION, pub.sent[qos.GROUND_MOTION])
+    assert ok, why
     topic, marker = [(m.topic, d) for m, d in reader.decoded_messages()][-1]   # the bag says how it ended
     assert topic == qos.SINK_REPORT and marker.final and marker.outcome == "aborted"
     assert marker.reason == "aborted: mcap_recorder: SIGINT" and list(marker.written) == [10] * 4

@@ -2,7 +2,9 @@
 
 Synthetic bags (hand-built GroundMotion and ContactForces, alternating, seq 0..N-1 each) are
 replayed by the CLI in a subprocess; a listener process (replay_listener.py) subscribes raw and
-reports payload bytes and arrival times.  Both processes read CLOCK_MONOTONIC, so the replay's
+reports payload bytes and arrival times (the replay sends each recorded sample as a batch of one,
+the type the live streams carry: :func:`as_recorded` checks that and maps it back to the sample's
+recorded bytes).  Both processes read CLOCK_MONOTONIC, so the replay's
 reported start and the listener's arrival times share one clock.
 
 Waiting is event-driven, with generous deadlines only as a safety net: the listener subscribes
@@ -41,6 +43,22 @@ LATE_S = 10.0               # [s] generous upper margin of an arrival after its 
 T0_NS = 1_700_000_000_000_000_000
 LISTENER = Path(__file__).with_name("replay_listener.py")
 BOTH = (qos.GROUND_MOTION, qos.CONTACT_FORCES)
+#: (topic, seq, time_s) -> (the bytes a bag holds, the message): what make_bag wrote
+RECORDED: dict[tuple, tuple[bytes, object]] = {}
+
+
+def as_recorded(topic: str, data: bytes) -> bytes:
+    """What the listener received on a stream - a batch of one sample (the replay republishes each
+    recorded sample so) - as the bag's bytes of that sample, if the batch holds one sample equal
+    field by field to the recorded one; else a marker that equals no recorded payload."""
+    from rclpy.serialization import deserialize_message
+
+    batch = deserialize_message(data, qos.topic_types()[topic])
+    if batch.count != 1 or len(batch.samples) != 1:
+        return b"not a batch of one: " + data
+    m = batch.samples[0]
+    data0, msg0 = RECORDED.get((topic, m.seq, m.time_s), (None, None))
+    return data0 if msg0 == m else b"differs from the recorded sample: " + data
 
 
 def make_bag(path: Path, sim_step: float = SIM_STEP_S, wall_step: float = WALL_STEP_S,
@@ -68,6 +86,7 @@ def make_bag(path: Path, sim_step: float = SIM_STEP_S, wall_step: float = WALL_S
                     msg.acceleration.z = 0.01 * i
                 data = bytes(serialize_message(msg))
                 data += b"\0" * (-len(data) % 4)
+                RECORDED[(topic, msg.seq, msg.time_s)] = (data, msg)
                 rel = (2 * i + j) * wall_step
                 bag.write(topic, data, log_time_ns=T0_NS + round(rel * 1e9))
                 written.append((topic, data, rel, sim_step * i))
@@ -100,7 +119,8 @@ def played_to_listener(replay_args, expect: int, topics=BOTH):
             listener.communicate()
     assert out.returncode == 0, out.stderr[-3000:]
     assert listener.returncode == 0, err[-3000:]
-    got = [(t, bytes.fromhex(h), a) for t, h, a in (json.loads(x) for x in lines.splitlines() if x.startswith("["))]
+    got = [(t, as_recorded(t, bytes.fromhex(h)), a) for t, h, a in
+           (json.loads(x) for x in lines.splitlines() if x.startswith("["))]
     records = [json.loads(x) for x in out.stdout.splitlines() if x.startswith("{")]
     played = records[-1]["played"]
     assert played["subscribers"] == {t: 1 for t in played["per_topic"]}, played   # played to a matched listener

@@ -13,14 +13,16 @@ from pathlib import Path
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Vector3
 
-from vrbi_msgs.msg import (BridgeState, ContactForces, CriterionStatus, DerailmentStatus, EndOfStream,
-                           GroundMotion, RunEnd, RunInfo, SinkReport, WheelsetSafety)
+from vrbi_msgs.msg import (BridgeState, BridgeStateBatch, ContactForces, ContactForcesBatch, CriterionStatus,
+                           DerailmentStatus, EndOfStream, GroundMotion, GroundMotionBatch, RunEnd, RunInfo, SinkReport,
+                           WheelsetSafety, WheelsetSafetyBatch)
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "msg_defs" / "msg"
 
 MESSAGE_TYPES = {cls.__name__: cls for cls in (
     GroundMotion, ContactForces, WheelsetSafety, DerailmentStatus, BridgeState, RunInfo,
-    EndOfStream, CriterionStatus, SinkReport, RunEnd)}
+    EndOfStream, CriterionStatus, SinkReport, RunEnd,
+    GroundMotionBatch, ContactForcesBatch, BridgeStateBatch, WheelsetSafetyBatch)}
 
 CARS = 3
 WHEELSETS = 4
@@ -160,9 +162,31 @@ def run_end() -> RunEnd:
                   reason="node vrbi_solver died (killed by SIGKILL)", failed_node="vrbi_solver")
 
 
+def batch_of(sample, n: int = 2):
+    """A stream batch of ``n`` consecutive samples starting with ``sample`` (each next one a copy
+    with seq + 1 and its time one 5 ms step later), header fields as msg_defs/msg/*Batch.msg say."""
+    import copy
+
+    items = [sample]
+    for _ in range(n - 1):
+        nxt = copy.deepcopy(items[-1])
+        nxt.seq += 1
+        nxt.time_s += 0.005
+        nxt.stamp = stamp_of(nxt.time_s)
+        items.append(nxt)
+    cls = {GroundMotion: GroundMotionBatch, ContactForces: ContactForcesBatch, BridgeState: BridgeStateBatch,
+           WheelsetSafety: WheelsetSafetyBatch}[type(sample)]
+    return cls(run_id=sample.run_id, seq=sample.seq, stamp=sample.stamp, time_s=sample.time_s, count=n,
+               last_time_s=items[-1].time_s, samples=items)
+
+
 def samples() -> dict:
     """One fully populated message of every type, by type name."""
     return {
+        "GroundMotionBatch": batch_of(ground_motion()),
+        "ContactForcesBatch": batch_of(contact_forces()),
+        "BridgeStateBatch": batch_of(bridge_state()),
+        "WheelsetSafetyBatch": batch_of(wheelset_safety(), 3),
         "GroundMotion": ground_motion(),
         "ContactForces": contact_forces(),
         "WheelsetSafety": wheelset_safety(),

@@ -468,7 +468,7 @@ def _observer_node(run_id: str):
     from vrbi_msgs.msg import RunEnd
 
     from vrbi_ros.engine.safety import linear_validity
-    from vrbi_ros.io.messages import SequenceTally, cdr_stream_header, run_end_msg, sink_report_from_msg
+    from vrbi_ros.io.messages import BatchError, SequenceTally, batch_samples, cdr_batch_header, run_end_msg, sink_report_from_msg
     from vrbi_ros.nodes import create_drained_subscription
     from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM,
                                     GROUND_MOTION, LATCHED_QOS, RUN_END, RUN_INFO, SINK_REPORT, STREAMS, TOPICS,
@@ -523,37 +523,42 @@ def _observer_node(run_id: str):
             return False
 
         def _on_raw(self, topic: str, data: bytes, info) -> None:
-            """A message of :data:`RAW_STREAMS`: what the summary needs (run, seq, time) read from
-            its CDR bytes (:func:`~vrbi_ros.io.messages.cdr_stream_header`), nothing decoded."""
-            head = cdr_stream_header(data)
+            """A batch of :data:`RAW_STREAMS`: what the summary needs (run, seqs, times) read from
+            its CDR bytes (:func:`~vrbi_ros.io.messages.cdr_batch_header`), nothing decoded."""
+            head = cdr_batch_header(data)
             if head is None:
                 return
-            rid, seq, time_s = head
+            rid, seq, time_s, count, last_time_s = head
             if not self._own(rid):
                 return
-            self.counts[topic] += 1
-            self.tallies[topic].add(seq)
+            self.counts[topic] += count              # samples, as a bag counts them
+            for i in range(seq, seq + count):
+                self.tallies[topic].add(i)
             sent = info.get("source_timestamp", 0) * 1e-9 if isinstance(info, dict) else 0.0
             if topic == CONTACT_FORCES:
-                self.sim_time_s = max(self.sim_time_s, time_s)
+                self.sim_time_s = max(self.sim_time_s, last_time_s)
                 if seq == 0:
                     self.first_sample_wall = sent             # the solver's first step: the stream is on
             elif topic == WHEELSET_SAFETY:
                 self.last_sample_wall = max(self.last_sample_wall or 0.0, sent)
-                self.last_time_s = max(self.last_time_s, time_s)
+                self.last_time_s = max(self.last_time_s, last_time_s)
 
         def _on(self, topic: str, msg, info) -> None:
             if not self._mine(topic, msg):
                 return
-            self.counts[topic] += 1
             now = time.monotonic()
-            if topic in self.tallies:
-                self.tallies[topic].add(msg.seq)
-                # stream timing from the writers' source timestamps [ns], whenever we matched them
-                sent = info.get("source_timestamp", 0) * 1e-9 if isinstance(info, dict) else 0.0
-                if topic == BRIDGE_STATE:
-                    self.max_ballast = max(self.max_ballast, msg.max_ballast_relative_displacement_m)
-            elif topic == END_OF_STREAM:
+            if topic in self.tallies:                # BridgeState batches (decoded: the ballast maximum)
+                try:
+                    samples = batch_samples(msg)
+                except BatchError:                   # its samples stay missing in the tally: counted as lost
+                    return
+                self.counts[topic] += len(samples)
+                for m in samples:
+                    self.tallies[topic].add(m.seq)
+                    self.max_ballast = max(self.max_ballast, m.max_ballast_relative_displacement_m)
+                return
+            self.counts[topic] += 1
+            if topic == END_OF_STREAM:
                 if msg.topic in self.tallies and msg.topic not in self.eos:
                     self.eos[msg.topic] = msg
                     self.tallies[msg.topic].expected = int(msg.total_count)

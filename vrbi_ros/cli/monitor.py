@@ -300,7 +300,9 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from vrbi_ros.nodes import qos
-    from vrbi_msgs.msg import DerailmentStatus, EndOfStream, RunEnd, RunInfo, WheelsetSafety
+    from vrbi_msgs.msg import DerailmentStatus, EndOfStream, RunEnd, RunInfo, WheelsetSafetyBatch
+
+    from vrbi_ros.io.messages import BatchError, batch_samples
 
     def on_other(run_id, run_name):
         print(f"vrbi monitor: another run on ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: "
@@ -344,9 +346,16 @@ def run(args: argparse.Namespace) -> int:
             watch.other_runs = runs.other_runs()
             return ok
 
-        def on_safety(msg):
-            if mine(msg):
-                watch.on_safety(msg)
+        def on_safety(batch):
+            if not mine(batch):
+                return
+            try:
+                samples = batch_samples(batch)
+            except BatchError as exc:            # its samples stay missing: the end says how many
+                print(f"vrbi monitor: {qos.WHEELSET_SAFETY}: {exc}", file=sys.stderr, flush=True)
+                return
+            for m in samples:
+                watch.on_safety(m)
 
         def on_status(msg):
             if not mine(msg):
@@ -379,7 +388,7 @@ def run(args: argparse.Namespace) -> int:
             if mine(msg):
                 watch.run_end = (str(msg.outcome), str(msg.reason), float(msg.time_s))
 
-        node.create_subscription(WheelsetSafety, qos.WHEELSET_SAFETY, on_safety, qos.STREAM_QOS)
+        node.create_subscription(WheelsetSafetyBatch, qos.WHEELSET_SAFETY, on_safety, qos.STREAM_QOS)
         node.create_subscription(DerailmentStatus, qos.DERAILMENT_STATUS, on_status, qos.keep_all(qos.STATUS_QOS))
         node.create_subscription(EndOfStream, qos.END_OF_STREAM, on_end, qos.keep_all(qos.END_OF_STREAM_QOS))
         node.create_subscription(RunInfo, qos.RUN_INFO, on_run_info, qos.keep_all(qos.LATCHED_QOS))

@@ -12,7 +12,8 @@ prints that as one JSON line (``{"bag": ..., "run": ...}``) and, at the end, one
 what was played.
 
 Playback: every selected message is published on its recorded topic with its recorded
-payload bytes (CDR, not re-encoded), in recording order, paced by ``--pace``:
+payload bytes (CDR, not re-encoded; a stream's samples, one record per step in the bag, each
+as a batch of one sample, the type the graph's streams carry), in recording order, paced by ``--pace``:
 ``sim`` (default) by simulation time, the messages' stamps: a message is published when the
 playback has reached its stamp, so ``--rate 5`` plays 5 s of simulated time per second
 whatever speed the run was recorded at (a message without a stamp -- RunInfo, EndOfStream --
@@ -384,9 +385,13 @@ def _play(plan, due, types: dict[str, str], profiles, args) -> dict:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from vrbi_ros.nodes.qos import use_fastdds_profiles
+    from rclpy.serialization import deserialize_message
+
+    from vrbi_ros.io.messages import batch_msg
+    from vrbi_ros.nodes.qos import SAMPLE_TYPES, STREAMS, topic_types, use_fastdds_profiles
 
     use_fastdds_profiles()                   # quick discovery and repair (vrbi_ros.nodes.qos)
+    stream_types = topic_types()
     rclpy.init(args=None)
     interrupted = False
     topics = list(types)
@@ -397,7 +402,12 @@ def _play(plan, due, types: dict[str, str], profiles, args) -> dict:
     t_start = time.monotonic()
     try:
         node = rclpy.create_node("vrbi_replay")
-        pubs = {t: node.create_publisher(_message_class(types[t]), t, profiles[t][0]) for t in topics}
+        # a stream's samples (one record per step in a bag) go out as batches of one, the type
+        # its live readers take (vrbi_ros.nodes.streams)
+        wrap = {t: _message_class(types[t]) for t in topics
+                if t in STREAMS and types[t].replace("/msg/", "/") == SAMPLE_TYPES[t]}
+        pubs = {t: node.create_publisher(stream_types[t] if t in wrap else _message_class(types[t]), t, profiles[t][0])
+                for t in topics}
         clock_pub = clock_msg = None
         if args.clock:
             from rclpy.qos import QoSProfile
@@ -414,7 +424,10 @@ def _play(plan, due, types: dict[str, str], profiles, args) -> dict:
                 delay = start + when - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-                pubs[m.topic].publish(m.data)
+                if m.topic in wrap:
+                    pubs[m.topic].publish(batch_msg([deserialize_message(m.data, wrap[m.topic])]))
+                else:
+                    pubs[m.topic].publish(m.data)
                 counts[m.topic] += 1
                 if clock_pub is not None and sim is not None and (reached_ns is None or m.publish_time_ns > reached_ns):
                     reached_ns = int(m.publish_time_ns)

@@ -32,6 +32,11 @@ same ROS domain - decoded (``msg.run_id``) or straight from the raw CDR bytes
 Sinks' accounts (:func:`sink_report_msg`, :func:`sink_report_from_msg`) and the launcher's
 verdict (:func:`run_end_msg`) are built here too.
 
+Streams travel in batches (:data:`BATCH_OF`: ``GroundMotionBatch`` of ``GroundMotion``
+samples, ...): :func:`batch_msg` puts consecutive samples into one message,
+:func:`batch_samples` takes them out and checks the batch's invariants, and
+:func:`cdr_batch_header` reads a batch's run, first seq, count and times from its raw bytes.
+
 Also here: sequence checking of the streams (:class:`SequenceChecker`, :class:`SequenceTally`)
 and ``diagnostic_msgs`` statuses.
 """
@@ -52,8 +57,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3
-from vrbi_msgs.msg import (BridgeState, ContactForces, CriterionStatus, DerailmentStatus, EndOfStream, GroundMotion,
-                           RunEnd, RunInfo, SinkReport, WheelsetSafety)
+from vrbi_msgs.msg import (BridgeState, BridgeStateBatch, ContactForces, ContactForcesBatch, CriterionStatus,
+                           DerailmentStatus, EndOfStream, GroundMotion, GroundMotionBatch, RunEnd, RunInfo, SinkReport,
+                           WheelsetSafety, WheelsetSafetyBatch)
 
 from vrbi_ros.engine import numbering
 from vrbi_ros.engine.criteria import CRITERIA, CriteriaConfig, first_tripped
@@ -70,7 +76,8 @@ __all__ = [
     "wheelset_safety_to_msg", "wheelset_safety_from_msg", "wheelset_safety_criteria_from_msg",
     "criteria_to_msgs", "criteria_report_from_msg", "tripped_first_from_msg",
     "derailment_status_to_msg", "derailment_status_worst", "end_of_stream_msg", "run_info_msg", "run_info_excitation", "run_info_criteria",
-    "make_run_id", "new_run_id", "cdr_run_id", "cdr_stream_header", "sink_report_msg", "sink_report_from_msg", "run_end_msg",
+    "make_run_id", "new_run_id", "cdr_run_id", "cdr_stream_header", "cdr_batch_header",
+    "BATCH_OF", "batch_msg", "batch_samples", "BatchError", "sink_report_msg", "sink_report_from_msg", "run_end_msg",
     "diagnostic_status", "SequenceError", "SequenceChecker", "SequenceTally",
 ]
 
@@ -568,6 +575,62 @@ def cdr_stream_header(data: bytes) -> tuple[str, int, float] | None:
         return None
     seq, time_s = struct.unpack_from("<Q8xd" if data[1] & 1 else ">Q8xd", data, pos)
     return run_id, int(seq), float(time_s)
+
+
+def cdr_batch_header(data: bytes) -> tuple[str, int, float, int, float] | None:
+    """``(run_id, seq, time_s, count, last_time_s)`` of a serialized stream batch
+    (``GroundMotionBatch``, ...: the first sample's ``run_id, seq, stamp, time_s`` as in
+    :func:`cdr_stream_header`, then ``count`` (uint32) and ``last_time_s`` (float64, aligned to 8))
+    from the raw CDR bytes; None when ``data`` is not such a message."""
+    run_id = cdr_run_id(data)
+    if run_id is None:
+        return None
+    n = len(run_id.encode("utf-8")) + 1
+    pos = 4 + ((4 + n + 7) // 8) * 8             # seq; stamp + 8; time_s + 16; count + 24; last_time_s + 32
+    if pos + 40 > len(data):
+        return None
+    seq, time_s, count, last = struct.unpack_from("<Q8xdI4xd" if data[1] & 1 else ">Q8xdI4xd", data, pos)
+    return run_id, int(seq), float(time_s), int(count), float(last)
+
+
+#: sample type -> its batch type (the message a stream topic carries)
+BATCH_OF = {GroundMotion: GroundMotionBatch, ContactForces: ContactForcesBatch, BridgeState: BridgeStateBatch,
+            WheelsetSafety: WheelsetSafetyBatch}
+_SAMPLE_OF = {b: s for s, b in BATCH_OF.items()}
+
+
+class BatchError(ValueError):
+    """A stream batch that breaks its invariants (msg_defs/msg/*Batch.msg)."""
+
+
+def batch_msg(samples: list):
+    """The batch message of consecutive stream samples (at least one, all of one type and run,
+    seq consecutive): header from the first sample, ``count``, ``last_time_s``."""
+    if not samples:
+        raise BatchError("a batch needs at least one sample")
+    first, last = samples[0], samples[-1]
+    try:
+        cls = BATCH_OF[type(first)]
+    except KeyError:
+        raise BatchError(f"{type(first).__name__} is not a stream sample type") from None
+    return cls(run_id=first.run_id, seq=first.seq, stamp=first.stamp, time_s=first.time_s, count=len(samples),
+               last_time_s=last.time_s, samples=samples)
+
+
+def batch_samples(batch) -> list:
+    """The samples of a stream batch, after checking its invariants: ``count`` = the number of
+    samples >= 1, each sample of the batch's run, seq consecutive from the batch's ``seq``.
+    Raises :class:`BatchError` naming the first broken one."""
+    samples = batch.samples
+    name = type(batch).__name__
+    if batch.count != len(samples) or not samples:
+        raise BatchError(f"{name} seq {batch.seq}: count {batch.count} but {len(samples)} sample(s)")
+    seq, rid = batch.seq, batch.run_id
+    for i, m in enumerate(samples):
+        if m.seq != seq + i or m.run_id != rid:
+            what = f"seq {m.seq}, expected {seq + i}" if m.seq != seq + i else f"run_id {m.run_id!r}, batch {rid!r}"
+            raise BatchError(f"{name} seq {seq}: sample {i} has {what}")
+    return samples
 
 
 def make_run_id(scenario: str, record: str, pga_gal: float, when: datetime | None = None) -> str:

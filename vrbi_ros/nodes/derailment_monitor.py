@@ -5,7 +5,8 @@ Subscribes
     ``/vrbi/contact_forces`` (the solver's stream), ``/vrbi/run_info`` (for the run id),
     ``/vrbi/end_of_stream``.
 Publishes
-    ``/vrbi/wheelset_safety`` (WheelsetSafety, one per ContactForces, same seq): YQ, SYQ and
+    ``/vrbi/wheelset_safety`` (WheelsetSafety, one per ContactForces, same seq; the answers to
+    one ContactForcesBatch as one batch, :mod:`vrbi_ros.nodes.streams`): YQ, SYQ and
     level of every wheelset (:func:`vrbi_ros.engine.safety.wheelset_yq`), and the running
     maximum YQ and worst level (:class:`vrbi_ros.engine.safety.SafetyTracker`), all from the
     wheel forces low-passed at ``yq_filter_hz`` (:class:`vrbi_ros.engine.safety.ContactForceFilter`,
@@ -44,7 +45,7 @@ from collections import deque
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from std_msgs.msg import Header
-from vrbi_msgs.msg import ContactForces, DerailmentStatus, EndOfStream, RunInfo, WheelsetSafety
+from vrbi_msgs.msg import ContactForces, DerailmentStatus, EndOfStream, RunInfo
 
 from vrbi_ros.engine import safety
 from vrbi_ros.engine.criteria import CRITERIA, CriteriaConfig, CriteriaTracker, first_tripped
@@ -55,8 +56,8 @@ from vrbi_ros.io.messages import (SequenceChecker, contact_forces_from_msg, dera
                                   wheelset_safety_to_msg)
 from vrbi_ros.nodes import RunFilter, declare, declare_run_id, run_node, wait_all_acked
 from vrbi_ros.nodes.qos import (CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,
-                                END_OF_STREAM_QOS, LATCHED_QOS, RUN_INFO, STATUS_QOS, STREAM_QOS,
-                                WHEELSET_SAFETY, keep_all)
+                                END_OF_STREAM_QOS, LATCHED_QOS, RUN_INFO, STATUS_QOS, WHEELSET_SAFETY, keep_all)
+from vrbi_ros.nodes.streams import BatchPublisher, subscribe_stream
 
 _DIAGNOSTIC_LEVEL = {safety.SAFE: DiagnosticStatus.OK, safety.POSSIBLE_DERAILMENT: DiagnosticStatus.WARN,
                      safety.DERAILMENT: DiagnosticStatus.ERROR}
@@ -102,13 +103,14 @@ class DerailmentMonitor(Node):
         # imported numba, 0.25 s, the WheelsetSafety of the first ~30 samples at rate 1 lagged
         # 100-140 ms behind the stream)
         setup_cache.prepare()
-        self._safety_pub = self.create_publisher(WheelsetSafety, WHEELSET_SAFETY, STREAM_QOS)
+        self._safety_pub = BatchPublisher(self, WHEELSET_SAFETY)     # one batch per ContactForcesBatch
         self._status_pub = self.create_publisher(DerailmentStatus, DERAILMENT_STATUS, STATUS_QOS)
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.create_subscription(RunInfo, RUN_INFO, self._on_run_info, keep_all(LATCHED_QOS))
         self.create_subscription(EndOfStream, END_OF_STREAM, self._on_end_of_stream, keep_all(END_OF_STREAM_QOS))
-        self.create_subscription(ContactForces, CONTACT_FORCES, self._on_contact_forces, STREAM_QOS)
+        subscribe_stream(self, CONTACT_FORCES, self._on_contact_forces, on_batch_end=self._safety_pub.flush,
+                         on_bad_batch=self._on_bad_batch)
         self._timer = self.create_timer(period, self._publish_diagnostics)
 
     # ------------------------------------------------------------------ callbacks
@@ -142,6 +144,7 @@ class DerailmentMonitor(Node):
         for m in pending:                        # received before the run was known: keep this run's
             if not self.done and self.runs.accept(CONTACT_FORCES, m.run_id):
                 self._consume(m)
+        self._safety_pub.flush()
         eos, self._pending_eos = self._pending_eos, []
         for m in eos:
             self._on_end_of_stream(m)
@@ -156,6 +159,10 @@ class DerailmentMonitor(Node):
             return
         self._upstream_total, self._upstream_reason = int(msg.total_count), msg.reason
         self._maybe_finish()
+
+    def _on_bad_batch(self, reason: str, run_id: str) -> None:
+        if not self.done and self.runs.accept(CONTACT_FORCES, run_id) is not False:
+            self._fail(reason)
 
     def _on_contact_forces(self, msg: ContactForces) -> None:
         if self.done or self.runs.accept(CONTACT_FORCES, msg.run_id) is False:
@@ -223,6 +230,7 @@ class DerailmentMonitor(Node):
         return self.criteria.report() if self.criteria is not None else None
 
     def _publish_status(self, s) -> None:
+        self._safety_pub.flush()                 # the samples the status speaks of go first
         self._status_pub.publish(derailment_status_to_msg(s, self._status_seq, self._last_time, self.run_id,
                                                           self.criteria_report()))
         self._status_seq += 1

@@ -2,7 +2,9 @@
 
 Publishes
     ``/vrbi/run_info`` (RunInfo, latched) once at start;
-    ``/vrbi/ground_motion`` (GroundMotion) samples seq 0 .. n_steps, sample i at t = i dt;
+    ``/vrbi/ground_motion`` (GroundMotion) samples seq 0 .. n_steps, sample i at t = i dt, in
+    batches (GroundMotionBatch, :mod:`vrbi_ros.nodes.streams`): the samples released at one
+    moment (by the rate clock and the window) go in one message of at most ``batch`` samples;
     ``/vrbi/end_of_stream`` (EndOfStream, topic ``/vrbi/ground_motion``) after the last one.
 Subscribes
     ``/vrbi/bridge_state`` (the solver's output: its seq acknowledges the sample of that seq);
@@ -55,15 +57,17 @@ import sys
 import time
 
 from rclpy.node import Node
-from vrbi_msgs.msg import BridgeState, EndOfStream, GroundMotion, RunInfo, SinkReport
+from vrbi_msgs.msg import EndOfStream, RunInfo, SinkReport
 
 from vrbi_ros.engine.studies.simulate import Simulation
-from vrbi_ros.io.messages import cdr_stream_header, end_of_stream_msg, ground_motion_to_msg, make_run_id, new_run_id
+from vrbi_ros.io.messages import (cdr_batch_header, cdr_stream_header, end_of_stream_msg, ground_motion_to_msg, make_run_id,
+                                  new_run_id)
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
 from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
                                 LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS, STREAM_QOS, STREAMS, keep_all,
                                 topic_types)
+from vrbi_ros.nodes.streams import BATCH_LIMIT, BatchPublisher
 
 
 class GroundMotionPublisher(Node):
@@ -78,6 +82,9 @@ class GroundMotionPublisher(Node):
                             "solver consumes", unit="-", low=0.0, high=10000.0)
         self.window = declare(self, "window", 32, "samples in flight ahead of the solver's acknowledgement; "
                               "0 = no flow control", unit="samples", low=0, high=1000)
+        self.batch = declare(self, "batch", 16, "samples per GroundMotionBatch at most: the samples the rate "
+                             "clock and the window release at one moment go out in one message", unit="samples",
+                             low=1, high=BATCH_LIMIT)
         run_id = declare_run_id(self)
         run_name = declare(self, "run_name", "", "readable name of the run; '' = <scenario>_<record>_<pga>gal_<UTC time>")
         self.start_on = declare(self, "start_on", "", "stream whose sample 0 of this run starts the rate clock "
@@ -110,11 +117,11 @@ class GroundMotionPublisher(Node):
         self._warned_slow = False
 
         self._run_info_pub = self.create_publisher(RunInfo, RUN_INFO, LATCHED_QOS)
-        self._motion_pub = self.create_publisher(GroundMotion, GROUND_MOTION, STREAM_QOS)
+        self._motion_pub = BatchPublisher(self, GROUND_MOTION, limit=self.batch)
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
         self._run_info_pub.publish(run_info_for(self.sim, self.run_id, self.run_name))
         # raw: the acknowledgement is the seq only, read from the CDR bytes (nothing decoded)
-        self.create_subscription(BridgeState, BRIDGE_STATE, self._on_ack, STREAM_QOS, raw=True)
+        self.create_subscription(topic_types()[BRIDGE_STATE], BRIDGE_STATE, self._on_ack, STREAM_QOS, raw=True)
         self._started = not self.start_on         # the chain's end has answered sample 0
         self._start_sub = None
         if self.start_on:
@@ -134,10 +141,10 @@ class GroundMotionPublisher(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_ack(self, data: bytes) -> None:
-        head = cdr_stream_header(data)
+        head = cdr_batch_header(data)
         if head is None or not self.runs.accept(BRIDGE_STATE, head[0]):
             return
-        seq = head[1]
+        seq = head[1] + head[3] - 1                # the batch's last sample
         if seq > self._acked:
             if self._acked < 0 and self._t0 is None and self._started:
                 self._t0 = time.monotonic()      # the rate clock starts when the solver answers sample 0
@@ -204,6 +211,7 @@ class GroundMotionPublisher(Node):
             zones = self.sim.zone_sample(i) if self.zoned else None
             self._motion_pub.publish(ground_motion_to_msg(i, i * self.dt, acc, vel, disp, zones, run_id=self.run_id))
             self._next = i + 1
+        self._motion_pub.flush()                 # what was released now: one message (up to ``batch``)
         if self._next > self.n_steps:
             self._finish("completed")
 

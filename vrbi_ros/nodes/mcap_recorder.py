@@ -5,7 +5,10 @@ Subscribes
     (default ``/vrbi/*`` and ``/diagnostics``) with that topic's profile (streams reliable +
     KEEP_ALL + transient-local, so nothing is dropped and a late start still gets the history;
     latched topics transient-local) but always a KEEP_ALL reader history, as *raw* subscriptions: the CDR bytes are written exactly as
-    they arrived, never decoded and re-encoded.  With ``discover`` other matching topics seen in
+    they arrived, never decoded and re-encoded - except the streams' batches
+    (:mod:`vrbi_ros.nodes.streams`): each sample of a batch becomes its own record, of the sample
+    type (``vrbi_msgs/msg/GroundMotion``, ...), serialized on its own, so the bag holds one
+    message per simulation step as plotting tools expect.  With ``discover`` other matching topics seen in
     the graph are recorded too (their types are looked up in the graph, their QoS adapted to the
     publishers': reliable and transient-local only if every publisher offers it).
 Writes
@@ -56,14 +59,14 @@ from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from vrbi_ros.io.mcap_io import BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_MAX_CHUNK_AGE_S, SchemaNotFoundError
-from vrbi_ros.io.messages import cdr_run_id
+from vrbi_ros.io.messages import BatchError, batch_samples, cdr_run_id
 from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
                             wait_all_acked)
-from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SINK_REPORT, STREAMS, TOPICS,
-                                keep_all)
+from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
+                                STREAMS, TOPICS, keep_all)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
 
 __all__ = ["McapRecorder", "RunEndWatch", "default_bag_path", "keep_all", "main"]
@@ -172,7 +175,8 @@ class McapRecorder(Node):
         offered = qos if offered is None else offered
         try:
             cls = _message_class(type_name)
-            full_type = f"{type_name.split('/')[0]}/msg/{type_name.split('/')[-1]}"
+            recorded = SAMPLE_TYPES.get(topic, type_name) if topic in STREAMS else type_name   # a stream: its samples
+            full_type = f"{recorded.split('/')[0]}/msg/{recorded.split('/')[-1]}"
             if _ADD_TOPIC_TAKES_QOS:
                 self.writer.add_topic(topic, full_type, qos=offered)
             else:
@@ -181,7 +185,7 @@ class McapRecorder(Node):
         except (ImportError, AttributeError, SchemaNotFoundError, ValueError) as exc:
             self.get_logger().warning(f"not recording {topic} ({type_name}): {exc}")
             return False
-        if topic in (END_OF_STREAM, DERAILMENT_STATUS, SINK_REPORT, RUN_END, DIAGNOSTICS):
+        if topic in (END_OF_STREAM, DERAILMENT_STATUS, SINK_REPORT, RUN_END, DIAGNOSTICS) or topic in STREAMS:
             self._decoders[topic] = cls
         self._raw_subscriptions[topic] = create_drained_subscription(
             self, cls, topic, functools.partial(self._on_message, topic), qos, raw=True, with_info=True)
@@ -236,6 +240,9 @@ class McapRecorder(Node):
     def _take(self, topic: str, data: bytes, log_time: int, rid) -> None:
         if rid is not None and not self.runs.accept(topic, rid):
             return
+        if topic in STREAMS:
+            self._take_batch(topic, data, log_time)
+            return
         if self.delay_s:
             time.sleep(self.delay_s)
         cls = self._decoders.get(topic)
@@ -245,10 +252,7 @@ class McapRecorder(Node):
         self.account.on_received(topic)
         self.writer.write(topic, data, log_time_ns=log_time)
         self.watch.on_message(topic)
-        if topic in STREAMS:
-            self.account.on_written(topic)
-            self.account.progress()
-        elif topic == END_OF_STREAM:
+        if topic == END_OF_STREAM:
             self.watch.on_end_of_stream(msg.topic, msg.total_count, msg.time_s, msg.reason)
             self.account.on_end_of_stream(msg.topic, msg.total_count)
             self.account.time_s = max(self.account.time_s, msg.time_s)
@@ -257,6 +261,23 @@ class McapRecorder(Node):
             self.account.time_s = max(self.account.time_s, msg.current_time_s)
         elif topic == RUN_END:
             self.watch.on_run_end(msg.outcome, msg.reason)
+
+    def _take_batch(self, topic: str, data: bytes, log_time: int) -> None:
+        """A stream's batch: each sample its own record (the sample type's schema), all with the
+        batch's receive time; counted per sample."""
+        try:
+            samples = batch_samples(deserialize_message(data, self._decoders[topic]))
+        except BatchError as exc:                # not written: the account's shortfall says what is missing
+            self.get_logger().error(f"not recorded: {topic}: {exc}")
+            return
+        for m in samples:
+            if self.delay_s:
+                time.sleep(self.delay_s)
+            self.account.on_received(topic)
+            self.writer.write(topic, serialize_message(m), log_time_ns=log_time)
+            self.account.on_written(topic)
+        self.watch.on_message(topic, len(samples))
+        self.account.progress()
 
     def _tick(self) -> None:
         if not self.done:

@@ -103,16 +103,16 @@ __all__ = [
     "GROUND_MOTION", "RUN_INFO", "END_OF_STREAM", "CONTACT_FORCES", "BRIDGE_STATE",
     "WHEELSET_SAFETY", "DERAILMENT_STATUS", "DIAGNOSTICS", "SINK_REPORT", "RUN_END", "STREAMS", "TOPICS",
     "STREAM_QOS", "LATCHED_QOS", "STATUS_QOS", "END_OF_STREAM_QOS", "DIAGNOSTICS_QOS", "SINK_REPORT_QOS",
-    "topic_types", "qos_for", "keep_all", "FASTDDS_PROFILES_XML", "PROFILES_VARIABLES", "use_fastdds_profiles",
+    "SAMPLE_TYPES", "topic_types", "sample_types", "qos_for", "keep_all", "FASTDDS_PROFILES_XML", "PROFILES_VARIABLES", "use_fastdds_profiles",
 ]
 
 # ----------------------------------------------------------------------------- topic names
-GROUND_MOTION = "/vrbi/ground_motion"          # vrbi_msgs/GroundMotion, stream (publisher)
+GROUND_MOTION = "/vrbi/ground_motion"          # vrbi_msgs/GroundMotionBatch, stream (publisher)
 RUN_INFO = "/vrbi/run_info"                    # vrbi_msgs/RunInfo, latched (publisher)
 END_OF_STREAM = "/vrbi/end_of_stream"          # vrbi_msgs/EndOfStream, latched (every stream's writer)
-CONTACT_FORCES = "/vrbi/contact_forces"        # vrbi_msgs/ContactForces, stream (solver)
-BRIDGE_STATE = "/vrbi/bridge_state"            # vrbi_msgs/BridgeState, stream (solver)
-WHEELSET_SAFETY = "/vrbi/wheelset_safety"      # vrbi_msgs/WheelsetSafety, stream (monitor)
+CONTACT_FORCES = "/vrbi/contact_forces"        # vrbi_msgs/ContactForcesBatch, stream (solver)
+BRIDGE_STATE = "/vrbi/bridge_state"            # vrbi_msgs/BridgeStateBatch, stream (solver)
+WHEELSET_SAFETY = "/vrbi/wheelset_safety"      # vrbi_msgs/WheelsetSafetyBatch, stream (monitor)
 DERAILMENT_STATUS = "/vrbi/derailment_status"  # vrbi_msgs/DerailmentStatus, latched (monitor)
 DIAGNOSTICS = "/diagnostics"                   # diagnostic_msgs/DiagnosticArray (solver, monitor)
 SINK_REPORT = "/vrbi/sink_report"              # vrbi_msgs/SinkReport, latest per writer (recorder, logger)
@@ -143,12 +143,12 @@ SINK_REPORT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 
 #: topic -> (message type name "package/Type", QoS profile) of every topic of the graph
 TOPICS: dict[str, tuple[str, QoSProfile]] = {
-    GROUND_MOTION: ("vrbi_msgs/GroundMotion", STREAM_QOS),
+    GROUND_MOTION: ("vrbi_msgs/GroundMotionBatch", STREAM_QOS),
     RUN_INFO: ("vrbi_msgs/RunInfo", LATCHED_QOS),
     END_OF_STREAM: ("vrbi_msgs/EndOfStream", END_OF_STREAM_QOS),
-    CONTACT_FORCES: ("vrbi_msgs/ContactForces", STREAM_QOS),
-    BRIDGE_STATE: ("vrbi_msgs/BridgeState", STREAM_QOS),
-    WHEELSET_SAFETY: ("vrbi_msgs/WheelsetSafety", STREAM_QOS),
+    CONTACT_FORCES: ("vrbi_msgs/ContactForcesBatch", STREAM_QOS),
+    BRIDGE_STATE: ("vrbi_msgs/BridgeStateBatch", STREAM_QOS),
+    WHEELSET_SAFETY: ("vrbi_msgs/WheelsetSafetyBatch", STREAM_QOS),
     DERAILMENT_STATUS: ("vrbi_msgs/DerailmentStatus", STATUS_QOS),
     DIAGNOSTICS: ("diagnostic_msgs/DiagnosticArray", DIAGNOSTICS_QOS),
     SINK_REPORT: ("vrbi_msgs/SinkReport", SINK_REPORT_QOS),
@@ -156,15 +156,31 @@ TOPICS: dict[str, tuple[str, QoSProfile]] = {
 }
 
 
-def topic_types() -> dict[str, type]:
-    """topic -> message class of every topic in :data:`TOPICS` (imports the message packages)."""
+#: stream -> the type of one sample ("package/Type"): what a stream's batches carry, and what a
+#: bag records of it (one record per sample, see :mod:`vrbi_ros.nodes.mcap_recorder`)
+SAMPLE_TYPES: dict[str, str] = {
+    GROUND_MOTION: "vrbi_msgs/GroundMotion",
+    CONTACT_FORCES: "vrbi_msgs/ContactForces",
+    BRIDGE_STATE: "vrbi_msgs/BridgeState",
+    WHEELSET_SAFETY: "vrbi_msgs/WheelsetSafety",
+}
+
+
+def _message_class(type_name: str) -> type:
     import importlib
 
-    out = {}
-    for topic, (type_name, _) in TOPICS.items():
-        package, name = type_name.split("/")
-        out[topic] = getattr(importlib.import_module(f"{package}.msg"), name)
-    return out
+    package, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def sample_types() -> dict[str, type]:
+    """stream -> message class of one sample (:data:`SAMPLE_TYPES`)."""
+    return {topic: _message_class(name) for topic, name in SAMPLE_TYPES.items()}
+
+
+def topic_types() -> dict[str, type]:
+    """topic -> message class of every topic in :data:`TOPICS` (imports the message packages)."""
+    return {topic: _message_class(type_name) for topic, (type_name, _) in TOPICS.items()}
 
 
 def qos_for(topic: str) -> QoSProfile:

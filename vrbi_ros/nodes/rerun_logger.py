@@ -38,11 +38,12 @@ from pathlib import Path
 
 from rclpy.node import Node
 
+from vrbi_ros.io.messages import BatchError, batch_samples
 from vrbi_ros.io.rerun_views import DEFAULT_MAGNIFICATION, RerunViews, SceneGeometry
 from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
                             wait_all_acked)
-from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SINK_REPORT, STREAMS, TOPICS,
-                                keep_all, topic_types)
+from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
+                                STREAMS, TOPICS, keep_all, topic_types)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
 
 __all__ = ["RerunLogger", "main"]
@@ -95,8 +96,9 @@ class RerunLogger(Node):
         for topic, (type_name, qos) in TOPICS.items():
             if topic in (DIAGNOSTICS, SINK_REPORT):
                 continue
-            create_drained_subscription(self, classes[topic], topic,
-                                        functools.partial(self._on_message, topic, type_name), keep_all(qos))
+            create_drained_subscription(self, classes[topic], topic,      # a stream's views: of its samples
+                                        functools.partial(self._on_message, topic, SAMPLE_TYPES.get(topic, type_name)),
+                                        keep_all(qos))
         self._timer = self.create_timer(0.1, self._tick)
         where = [f"file {rrd_path}"] if rrd_path else []
         if serve:
@@ -112,23 +114,40 @@ class RerunLogger(Node):
             self.runs.adopt(msg.run_id)          # the first message that names a run
         if not self.runs.accept(topic, msg.run_id):
             return
+        if topic in STREAMS:
+            self._on_batch(topic, type_name, msg)
+        else:
+            self._on_other(topic, type_name, msg)
+        self._maybe_finish()
+
+    def _on_batch(self, topic: str, type_name: str, batch) -> None:
+        try:
+            samples = batch_samples(batch)
+        except BatchError as exc:                # not logged: the account's shortfall says what is missing
+            self.get_logger().error(f"not logged: {topic}: {exc}")
+            return
+        for m in samples:
+            if self.delay_s:
+                time.sleep(self.delay_s)
+            self.account.on_received(topic)
+            if self.views.log_message(type_name, m):
+                self.account.on_written(topic, m.time_s)
+        self.watch.on_message(topic, len(samples))
+        self.account.progress()
+
+    def _on_other(self, topic: str, type_name: str, msg) -> None:
         if self.delay_s:
             time.sleep(self.delay_s)
         self.account.on_received(topic)
-        logged = self.views.log_message(type_name, msg)
+        self.views.log_message(type_name, msg)
         self.watch.on_message(topic)
-        if topic in STREAMS:
-            if logged:
-                self.account.on_written(topic, msg.time_s)
-            self.account.progress()
-        elif topic == END_OF_STREAM:
+        if topic == END_OF_STREAM:
             self.watch.on_end_of_stream(msg.topic, msg.total_count, msg.time_s, msg.reason)
             self.account.on_end_of_stream(msg.topic, msg.total_count)
         elif topic == DERAILMENT_STATUS:
             self.watch.on_status(msg.current_time_s)
         elif topic == RUN_END:
             self.watch.on_run_end(msg.outcome, msg.reason)
-        self._maybe_finish()
 
     def _tick(self) -> None:
         if not self.done:

@@ -30,7 +30,8 @@ COMPLETE, ABORTED, INCOMPLETE = "complete", "aborted", "incomplete"
 class RunEndWatch:
     """When is the run over for a consumer that wants everything?  (No ROS needed.)
 
-    Feed it every message (:meth:`on_message`) with its topic and, for EndOfStream,
+    Feed it every message (:meth:`on_message`) with its topic (and a stream batch's number of
+    samples) and, for EndOfStream,
     DerailmentStatus and RunEnd, the decoded fields it needs (:meth:`on_end_of_stream`,
     :meth:`on_status`, :meth:`on_run_end`).  :meth:`done` is True
 
@@ -63,8 +64,9 @@ class RunEndWatch:
         self.run_end: tuple[str, str] | None = None   # (outcome, reason) of the launcher's RunEnd
         self._run_end_at: float | None = None
 
-    def on_message(self, topic: str) -> None:
-        self.counts[topic] = self.counts.get(topic, 0) + 1
+    def on_message(self, topic: str, samples: int = 1) -> None:
+        """A message arrived on ``topic``: of a stream, a batch of ``samples`` samples."""
+        self.counts[topic] = self.counts.get(topic, 0) + samples
         self._last_message = time.monotonic()
 
     def on_end_of_stream(self, stream: str, total_count: int, time_s: float, reason: str) -> None:

@@ -5,7 +5,8 @@ Subscribes
     ``/vrbi/ground_motion`` (the stream it steps on), ``/vrbi/end_of_stream``.
 Publishes, for every sample seq i (i = 0 is the static state at t = 0)
     ``/vrbi/contact_forces`` (ContactForces, seq i) and ``/vrbi/bridge_state`` (BridgeState,
-    seq i - also the acknowledgement the ground-motion publisher's flow control waits for);
+    seq i - also the acknowledgement the ground-motion publisher's flow control waits for), the
+    answers to one GroundMotionBatch as one batch on each (:mod:`vrbi_ros.nodes.streams`);
     then an EndOfStream for each of the two streams, ``/diagnostics`` (status of the solver).
 
 Run identity: the solver works for the run of its parameter ``run_id`` (the launcher's UUID), or
@@ -35,7 +36,7 @@ from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
-from vrbi_msgs.msg import BridgeState, ContactForces, EndOfStream, GroundMotion, RunInfo
+from vrbi_msgs.msg import EndOfStream, GroundMotion, RunInfo
 
 from vrbi_ros.engine.integration.kernels import compile_all
 from vrbi_ros.engine.studies.simulate import Simulation
@@ -44,7 +45,8 @@ from vrbi_ros.io.messages import (SequenceChecker, SequenceError, bridge_state_t
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
 from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DIAGNOSTICS, DIAGNOSTICS_QOS, END_OF_STREAM,
-                                END_OF_STREAM_QOS, GROUND_MOTION, LATCHED_QOS, RUN_INFO, STREAM_QOS, keep_all)
+                                END_OF_STREAM_QOS, GROUND_MOTION, LATCHED_QOS, RUN_INFO, keep_all)
+from vrbi_ros.nodes.streams import BatchPublisher, subscribe_stream
 
 _RUN_INFO_FLOATS = ("pga_lateral_gal", "pga_vertical_gal", "speed_kmh", "dt_s", "duration_s")
 _RUN_INFO_EXACT = ("scenario", "record", "cars", "direction", "excitation", "excitation_json", "vehicle",
@@ -81,13 +83,15 @@ class VrbiSolver(Node):
         self._last_time = 0.0
         self._step_wall = 0.0
 
-        self._forces_pub = self.create_publisher(ContactForces, CONTACT_FORCES, STREAM_QOS)
-        self._bridge_pub = self.create_publisher(BridgeState, BRIDGE_STATE, STREAM_QOS)
+        # the answers to one GroundMotionBatch go out as one batch per stream (nodes.streams)
+        self._forces_pub = BatchPublisher(self, CONTACT_FORCES)
+        self._bridge_pub = BatchPublisher(self, BRIDGE_STATE)
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.create_subscription(RunInfo, RUN_INFO, self._on_run_info, keep_all(LATCHED_QOS))
         self.create_subscription(EndOfStream, END_OF_STREAM, self._on_end_of_stream, keep_all(END_OF_STREAM_QOS))
-        self.create_subscription(GroundMotion, GROUND_MOTION, self._on_ground_motion, STREAM_QOS)
+        subscribe_stream(self, GROUND_MOTION, self._on_ground_motion, on_batch_end=self._flush,
+                         on_bad_batch=self._on_bad_batch)
         self._timer = self.create_timer(period, self._publish_diagnostics)
         self.get_logger().info(f"ready: {self.sim.scenario.name}, {self.sim.scenario.cars} car(s), "
                                f"{self.n_steps} steps of {self.dt} s, excitation {self.sim.excitation.label()}; "
@@ -119,6 +123,7 @@ class VrbiSolver(Node):
             if not self.done and self.runs.accept(GROUND_MOTION, m.run_id):
                 self._consume(m)
         eos, self._pending_eos = self._pending_eos, []
+        self._flush()
         for m in eos:
             self._on_end_of_stream(m)
 
@@ -131,6 +136,15 @@ class VrbiSolver(Node):
             self._pending.append(msg)
             return
         self._consume(msg)
+
+    def _on_bad_batch(self, reason: str, run_id: str) -> None:
+        if not self.done and self.runs.accept(GROUND_MOTION, run_id) is not False:
+            self._fail(reason)
+
+    def _flush(self) -> None:
+        """Send the answers collected from one batch of samples."""
+        self._forces_pub.flush()
+        self._bridge_pub.flush()
 
     def _on_end_of_stream(self, msg: EndOfStream) -> None:
         if not self._run_info_ok:                # the run (and its RunInfo) first
@@ -195,6 +209,7 @@ class VrbiSolver(Node):
     def _finish(self, reason: str) -> None:
         self.reason = reason
         n = self.checker.count
+        self._flush()                            # every answer before the streams' ends
         for topic in (CONTACT_FORCES, BRIDGE_STATE):
             self._eos_pub.publish(end_of_stream_msg(topic, n - 1, n, self._last_time, reason, run_id=self.run_id))
         self._timer.cancel()
