@@ -367,6 +367,51 @@ def test_every_message_carries_the_run_id_first():
     assert M.cdr_stream_header(serialize_message(M.ground_motion_to_msg(5, 0.0, z3, z3, z3, run_id=rid))[:60]) is None
 
 
+def test_stream_batches():
+    """A batch of consecutive samples: header = the first sample's run, seq, stamp, time_s, then
+    count and the last time; its raw header read back for run ids of every padding and seq up to
+    2^64 - 2 on all four streams; batch_samples refuses a wrong count, a gap and a foreign sample,
+    naming them; a batch needs a sample, of a stream type."""
+    from rclpy.serialization import serialize_message
+    from vrbi_msgs.msg import ContactForcesBatch, GroundMotionBatch, RunInfo
+
+    z3 = np.zeros(3)
+    makers = (lambda i, t, run: M.ground_motion_to_msg(i, t, z3, z3, z3, run_id=run),
+              lambda i, t, run: M.contact_forces_to_msg(i, t, np.ones((1, 4, 2)), np.zeros((1, 4, 2)), np.zeros((1, 4)),
+                                                        run_id=run),
+              lambda i, t, run: M.bridge_state_to_msg(i, t, BridgeSample(z3, z3, 0.0, 0.0, 0.0, 0.0), run_id=run),
+              lambda i, t, run: M.wheelset_safety_to_msg(i, t, np.zeros((1, 4)), np.zeros((1, 4, 2)),
+                                                         np.zeros((1, 4), int), 0.0, 0, run_id=run))
+    for n in range(0, 9):
+        run = "r" * n
+        for seq, count in ((0, 1), (7, 3), (2**64 - 3, 2)):
+            for make in makers:
+                samples = [make(seq + k, 0.005 * k + 1.25, run) for k in range(count)]
+                batch = M.batch_msg(samples)
+                assert type(batch) is M.BATCH_OF[type(samples[0])]
+                assert (batch.run_id, batch.seq, batch.count, batch.stamp) == (run, seq, count, samples[0].stamp)
+                assert M.batch_samples(batch) == samples
+                head = M.cdr_batch_header(serialize_message(batch))
+                assert head == (run, seq, 1.25, count, 0.005 * (count - 1) + 1.25), (type(batch), head)
+                assert M.cdr_stream_header(serialize_message(batch)) == (run, seq, 1.25)
+    good = [makers[0](i, 0.005 * i, "a") for i in range(3)]
+    assert M.cdr_batch_header(serialize_message(M.batch_msg(good))[:40]) is None
+    bad = M.batch_msg(good)
+    bad.count = 4
+    with pytest.raises(M.BatchError, match="GroundMotionBatch seq 0: count 4 but 3 sample"):
+        M.batch_samples(bad)
+    with pytest.raises(M.BatchError, match="sample 2 has seq 3, expected 2"):
+        M.batch_samples(GroundMotionBatch(run_id="a", seq=0, count=3, samples=[*good[:2], makers[0](3, 0.0, "a")]))
+    with pytest.raises(M.BatchError, match="sample 1 has run_id 'b', batch 'a'"):
+        M.batch_samples(GroundMotionBatch(run_id="a", seq=0, count=2, samples=[good[0], makers[0](1, 0.0, "b")]))
+    with pytest.raises(M.BatchError, match="count 0 but 0 sample"):
+        M.batch_samples(ContactForcesBatch(run_id="a", seq=0, count=0))
+    with pytest.raises(M.BatchError, match="at least one sample"):
+        M.batch_msg([])
+    with pytest.raises(M.BatchError, match="RunInfo is not a stream sample type"):
+        M.batch_msg([RunInfo()])
+
+
 def test_sink_report_and_run_end_round_trip():
     streams = {"/vrbi/ground_motion": {"expected": 1759, "received": 1759, "written": 1759},
                "/vrbi/wheelset_safety": {"expected": None, "received": 1082, "written": 1081}}

@@ -164,6 +164,9 @@ def add_parser(sub) -> None:
     add_vehicle_options(p)
     p.add_argument("--window", type=int, default=32, metavar="N",
                    help="flow control: samples in flight ahead of the slowest of the solver and the sinks (default 32)")
+    p.add_argument("--batch", type=int, default=16, metavar="N",
+                   help="samples per stream message at most: the samples released at one moment go together "
+                        "(at --rate 1 one; default 16)")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
                    help="abort if the run has not ended after S seconds of wall time (0: never)")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
@@ -235,6 +238,7 @@ def _plan(args) -> Plan:
     from vrbi_ros.io.messages import make_run_id, new_run_id
     from vrbi_ros.nodes import criteria_parameter, excitation_parameter
     from vrbi_ros.nodes.qos import WHEELSET_SAFETY
+    from vrbi_ros.nodes.streams import BATCH_LIMIT
 
     from .simulate import _scenario
 
@@ -242,6 +246,8 @@ def _plan(args) -> Plan:
         raise ValueError(f"--rate must be > 0 (x real time), got {args.rate}")
     if not 0 <= args.window <= 1000:
         raise ValueError(f"--window must be in 0..1000 samples, got {args.window}")
+    if not 1 <= args.batch <= BATCH_LIMIT:
+        raise ValueError(f"--batch must be in 1..{BATCH_LIMIT} samples, got {args.batch}")
     if args.duration is not None and not args.duration >= 0:
         raise ValueError(f"--duration must be >= 0 s, got {args.duration}")
     args.pga_sweep = None
@@ -294,6 +300,7 @@ def _plan(args) -> Plan:
         "vehicle": vehicle_arg, "criteria": criteria_parameter(sc.criteria),
         "yq_filter_hz": float(sc.yq_filter_hz),      # for the monitor
         "run_id": run_id, "run_name": run_name, "rate": rate, "window": int(args.window),
+        "batch": int(args.batch),
         "sinks": ",".join(plan.sinks),               # the publisher's flow control waits for them too
         "start_on": WHEELSET_SAFETY,                 # the rate clock starts when the monitor answers sample 0
     }

@@ -50,6 +50,15 @@ another run on the same domain has writers on them too) subscribe with :func:`ke
 KEEP_ALL reader history, so that one writer's sample never overwrites another's in the reader
 before it is taken.
 
+Batches
+-------
+A stream topic carries batches of consecutive samples (``vrbi_msgs/GroundMotionBatch`` of
+``GroundMotion``, ... :data:`TOPICS`; the sample types in :data:`SAMPLE_TYPES`): every message
+costs each reader a wake-up whatever it holds, and the writers put into one message what they
+have at one moment (:mod:`vrbi_ros.nodes.streams`).  Seq, the EndOfStream's ``total_count`` and
+the flow-control window count samples, never messages; the KEEP_ALL history holds at most
+``window`` samples, so fewer messages.
+
 Run identity
 ------------
 Every message of a run carries its ``run_id`` (RunInfo.run_id, a UUID) as the first field;
