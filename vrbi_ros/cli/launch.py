@@ -162,8 +162,8 @@ def add_parser(sub) -> None:
     add_scenario_overrides(p, record_help="ground-motion record (bundled name or file)")
     add_excitation_options(p)
     add_vehicle_options(p)
-    p.add_argument("--window", type=int, default=32, metavar="N",
-                   help="flow control: samples in flight ahead of the slowest of the solver and the sinks (default 32)")
+    p.add_argument("--window", type=int, default=128, metavar="N",
+                   help="flow control: samples in flight ahead of the slowest of the solver and the sinks (default 128)")
     p.add_argument("--batch", type=int, default=16, metavar="N",
                    help="samples per stream message at most: the samples released at one moment go together "
                         "(at --rate 1 one; default 16)")

@@ -32,7 +32,7 @@ What the nodes share, here:
   rclpy node costs ~0.35 ms of CPU, against ~0.05 ms per message taken in a batch; measured,
   docs/benchmarks.md "Node graph"), which leaves the CPU to the solver.  Nothing waits longer
   for them than that period: they are not on the path of the samples, and the flow-control
-  window (32 samples) is far larger than what arrives in 20 ms at the graph's speed;
+  window (128 samples) is far larger than what arrives in 20 ms at the graph's speed;
 * :func:`run_node` - the body of every ``main``: init, spin until the node says it is done,
   wait until subscribers have acknowledged everything, shut down.  SIGINT / SIGTERM make the
   node end its streams with an EndOfStream whose reason is ``"aborted: <node>: SIGINT"`` (or

@@ -64,7 +64,7 @@ from vrbi_ros.io.messages import (cdr_batch_header, cdr_stream_header, end_of_st
                                   new_run_id)
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
-from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
+from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DEFAULT_WINDOW, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
                                 LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS, STREAM_QOS, STREAMS, keep_all,
                                 topic_types)
 from vrbi_ros.nodes.streams import BATCH_LIMIT, BatchPublisher
@@ -80,7 +80,7 @@ class GroundMotionPublisher(Node):
         declare_scenario_parameters(self)
         self.rate = declare(self, "rate", 1.0, "speed of the stream: rate x real time; 0 = as fast as the "
                             "solver consumes", unit="-", low=0.0, high=10000.0)
-        self.window = declare(self, "window", 32, "samples in flight ahead of the solver's acknowledgement; "
+        self.window = declare(self, "window", DEFAULT_WINDOW, "samples in flight ahead of the solver's acknowledgement; "
                               "0 = no flow control", unit="samples", low=0, high=1000)
         self.batch = declare(self, "batch", 16, "samples per GroundMotionBatch at most: the samples the rate "
                              "clock and the window release at one moment go out in one message", unit="samples",

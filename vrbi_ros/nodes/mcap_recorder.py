@@ -65,7 +65,7 @@ from vrbi_ros.io.mcap_io import BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_MAX_CHUNK
 from vrbi_ros.io.messages import BatchError, batch_samples, cdr_run_id
 from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
                             wait_all_acked)
-from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
+from vrbi_ros.nodes.qos import (DEFAULT_WINDOW, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
                                 STREAMS, TOPICS, keep_all)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
 
@@ -131,7 +131,7 @@ class McapRecorder(Node):
                         unit="s", low=0.0, high=600.0)
         self.discover = declare(self, "discover", True, "also record matching topics found in the graph")
         fsync = declare(self, "fsync", False, "fsync every chunk (survives a power loss, slower)")
-        window = declare(self, "window", 32, "the publisher's flow-control window (progress is reported "
+        window = declare(self, "window", DEFAULT_WINDOW, "the publisher's flow-control window (progress is reported "
                          "every window / 4 samples)", unit="samples", low=0, high=1000)
         self.delay_s = declare(self, "delay_per_message_s", 0.0, "tests only: sleep this long per message "
                                "(a sink that cannot keep up)", unit="s", low=0.0, high=10.0)

@@ -42,7 +42,7 @@ from vrbi_ros.io.messages import BatchError, batch_samples
 from vrbi_ros.io.rerun_views import DEFAULT_MAGNIFICATION, RerunViews, SceneGeometry
 from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
                             wait_all_acked)
-from vrbi_ros.nodes.qos import (DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
+from vrbi_ros.nodes.qos import (DEFAULT_WINDOW, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
                                 STREAMS, TOPICS, keep_all, topic_types)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
 
@@ -80,7 +80,7 @@ class RerunLogger(Node):
                         unit="s", low=0.0, high=600.0)
         self.linger_s = declare(self, "linger_s", 0.0, "keep serving this long after the run", unit="s",
                                 low=0.0, high=86400.0)
-        window = declare(self, "window", 32, "the publisher's flow-control window (progress is reported "
+        window = declare(self, "window", DEFAULT_WINDOW, "the publisher's flow-control window (progress is reported "
                          "every window / 4 samples)", unit="samples", low=0, high=1000)
         self.delay_s = declare(self, "delay_per_message_s", 0.0, "tests only: sleep this long per message "
                                "(a sink that cannot keep up)", unit="s", low=0.0, high=10.0)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 
-from vrbi_ros.nodes.qos import DERAILMENT_STATUS, STREAMS, WHEELSET_SAFETY
+from vrbi_ros.nodes.qos import DEFAULT_WINDOW, DERAILMENT_STATUS, STREAMS, WHEELSET_SAFETY
 
 __all__ = ["RunEndWatch", "SinkAccount", "COMPLETE", "ABORTED", "INCOMPLETE"]
 
@@ -147,7 +147,7 @@ class SinkAccount:
     streams it takes (default all of :data:`~vrbi_ros.nodes.qos.STREAMS`).
     """
 
-    def __init__(self, node, sink: str, path: str, run_id_of, *, streams=STREAMS, window: int = 32):
+    def __init__(self, node, sink: str, path: str, run_id_of, *, streams=STREAMS, window: int = DEFAULT_WINDOW):
         self.sink, self.path = sink, str(path or "")
         self.streams = list(streams)
         self.received = {s: 0 for s in self.streams}
