@@ -598,3 +598,17 @@ def test_outputs_are_never_replaced_silently(tmp_path, capsys, monkeypatch):
     assert len(plan.run_id) == 36 and plan.params["run_id"] == plan.run_id
     code, out, err = run_cli(base + ["--param", "no_such_node:x=1"], capsys)
     assert code == 2 and "--param: node 'no_such_node' is not in this run's graph" in err
+
+
+
+def test_sinks_run_at_a_lower_priority():
+    """A sink's process (started with the launcher's preexec hook) runs at niceness SINK_NICENESS
+    above the launcher's (capped at 19), and so does a thread it starts."""
+    from vrbi_ros.cli.launch import SINK_NICENESS, _sink_child
+
+    probe = ("import os, threading; out = []; t = threading.Thread(target=lambda: out.append(os.nice(0)));"
+             " t.start(); t.join(); print(os.nice(0), out[0])")
+    got = subprocess.run([sys.executable, "-c", probe], preexec_fn=_sink_child, capture_output=True, text=True,
+                         timeout=60)
+    assert got.returncode == 0, got.stderr
+    assert list(map(int, got.stdout.split())) == [min(19, os.nice(0) + SINK_NICENESS)] * 2

@@ -192,9 +192,10 @@ def sink_ack(sink, acked_seq, run_id="sinks-test", **kw):
 
 
 def test_publisher_waits_for_every_sink(harness):
-    """sinks mcap_recorder,rerun_logger, window 4: the solver's ack 20 alone lets nothing more go;
-    recorder at 10 and logger at 2 -> samples up to 2 + 4; another run's sink reports count for
-    nothing; both at 20 -> all 21 and the EndOfStream."""
+    """sinks mcap_recorder,rerun_logger, window 4, sinks' window 6: samples 0..3 before any
+    answer; the solver's ack 20 lets the sinks' window alone hold the stream (0..5, the logger
+    has acknowledged nothing); recorder at 10 and logger at 2 -> samples up to 2 + 6; another
+    run's sink reports count for nothing; both at 20 -> all 21 and the EndOfStream."""
     from vrbi_ros.nodes.ground_motion_publisher import GroundMotionPublisher
 
     samples = harness.listen(GroundMotion, Q.GROUND_MOTION)
@@ -203,18 +204,20 @@ def test_publisher_waits_for_every_sink(harness):
     reports = {s: harness.node.create_publisher(SinkReport, Q.SINK_REPORT, Q.SINK_REPORT_QOS)
                for s in ("mcap_recorder", "rerun_logger", "other")}
     pub = harness.add(GroundMotionPublisher, scenario="resting_car", duration_s=0.1, rate=0.0, window=4,
-                      run_id="sinks-test", sinks="mcap_recorder,rerun_logger")
+                      sink_window=6, run_id="sinks-test", sinks="mcap_recorder,rerun_logger")
     assert harness.spin_until(lambda: len(samples) >= 4)
+    harness.spin_for(0.3)
+    assert [m.seq for m in samples] == [0, 1, 2, 3]                      # the solver's window
     ack.publish(BridgeState(run_id="sinks-test", seq=20))
     reports["other"].publish(sink_ack("rerun_logger", 20, run_id="another-run"))
     reports["mcap_recorder"].publish(sink_ack("mcap_recorder", 10))
     assert harness.spin_until(lambda: pub.runs.foreign and pub._sink_acked["mcap_recorder"] == 10)
     harness.spin_for(0.3)
-    assert [m.seq for m in samples] == [0, 1, 2, 3]                      # the logger has acknowledged nothing
+    assert [m.seq for m in samples] == list(range(6))                    # the logger has acknowledged nothing
     reports["rerun_logger"].publish(sink_ack("rerun_logger", 2))
-    assert harness.spin_until(lambda: len(samples) >= 7)
+    assert harness.spin_until(lambda: len(samples) >= 9)
     harness.spin_for(0.3)
-    assert [m.seq for m in samples] == list(range(7)) and not eos
+    assert [m.seq for m in samples] == list(range(9)) and not eos
     reports["rerun_logger"].publish(sink_ack("rerun_logger", 20))
     reports["mcap_recorder"].publish(sink_ack("mcap_recorder", 20))
     assert harness.spin_until(lambda: eos and len(samples) >= 21)

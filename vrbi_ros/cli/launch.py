@@ -164,6 +164,9 @@ def add_parser(sub) -> None:
     add_vehicle_options(p)
     p.add_argument("--window", type=int, default=128, metavar="N",
                    help="flow control: samples in flight ahead of the slowest of the solver and the sinks (default 128)")
+    p.add_argument("--sink-window", type=int, default=1024, metavar="N",
+                   help="flow control: samples in flight ahead of the slowest sink (the recorder, the Rerun "
+                        "logger; default 1024)")
     p.add_argument("--batch", type=int, default=16, metavar="N",
                    help="samples per stream message at most: the samples released at one moment go together "
                         "(at --rate 1 one; default 16)")
@@ -246,6 +249,8 @@ def _plan(args) -> Plan:
         raise ValueError(f"--rate must be > 0 (x real time), got {args.rate}")
     if not 0 <= args.window <= 1000:
         raise ValueError(f"--window must be in 0..1000 samples, got {args.window}")
+    if not 0 <= args.sink_window <= 4096:
+        raise ValueError(f"--sink-window must be in 0..4096 samples, got {args.sink_window}")
     if not 1 <= args.batch <= BATCH_LIMIT:
         raise ValueError(f"--batch must be in 1..{BATCH_LIMIT} samples, got {args.batch}")
     if args.duration is not None and not args.duration >= 0:
@@ -300,7 +305,7 @@ def _plan(args) -> Plan:
         "vehicle": vehicle_arg, "criteria": criteria_parameter(sc.criteria),
         "yq_filter_hz": float(sc.yq_filter_hz),      # for the monitor
         "run_id": run_id, "run_name": run_name, "rate": rate, "window": int(args.window),
-        "batch": int(args.batch),
+        "batch": int(args.batch), "sink_window": int(args.sink_window),
         "sinks": ",".join(plan.sinks),               # the publisher's flow control waits for them too
         "start_on": WHEELSET_SAFETY,                 # the rate clock starts when the monitor answers sample 0
     }
@@ -1260,6 +1265,10 @@ def _die_with_parent() -> None:
 #: latency p50 / p99 45-69 / 116-174 ms at niceness 0 against 4.8-6.9 / 44-148 ms at 10; the
 #: Rerun logger sends a file recording in batches of 2000 messages, ~0.1 s of CPU every 2.5 s,
 #: which at equal priority stalled the solver and the monitor (docs/benchmarks.md, 2026-12-16).
+#: Not lower: under Linux' SCHED_IDLE policy (tried) a sink runs only on an idle core, so beside
+#: any busy job (a ``vrbi map``) it would starve and, by the flow control, stall the run; and it
+#: did not lower the rate-1 tail beyond what the sinks' own larger window (``--sink-window``) did
+#: (four alternated runs each, docs/benchmarks.md, 2026-12-16 evening).
 SINK_NICENESS = 10
 
 
@@ -1270,6 +1279,7 @@ def _sink_child() -> None:
         os.nice(SINK_NICENESS)
     except OSError:                              # pragma: no cover - not allowed: same priority
         pass
+
 
 
 def _signal(proc: subprocess.Popen, sig: int) -> None:

@@ -25,13 +25,18 @@ arrays (empty under a uniform excitation: every zone moves with the main fields)
 Flow control - a bounded in-flight window
 -----------------------------------------
 Sample i is sent only when ``i <= acked + window``, where ``acked`` is the highest seq of the
-solver's BridgeState seen (the solver publishes one per sample it has stepped) and, for every
-sink named in the parameter ``sinks`` (``mcap_recorder,rerun_logger`` under the launcher), no
-more than that sink's ``acked_seq`` (SinkReport: every stream written up to that seq).  At most
-``window`` samples are therefore queued ahead of the slowest of the solver and the sinks,
-whatever their speed, so the reliable KEEP_ALL queues stay bounded (far below Fast DDS'
-5000-sample limit) and nothing is dropped or overwritten: a sink that cannot keep up slows the
-run down.  A sink whose final report says it stopped (outcome other than "complete") ends the
+solver's BridgeState seen (the solver publishes one per sample it has stepped), and, for every
+sink named in the parameter ``sinks`` (``mcap_recorder,rerun_logger`` under the launcher),
+``i <= acked_seq + sink_window`` with that sink's ``acked_seq`` (SinkReport: every stream
+written up to that seq).  At most ``window`` samples are therefore queued ahead of the solver
+and at most ``sink_window`` ahead of the slowest sink, whatever their speed, so the reliable
+KEEP_ALL queues stay bounded (far below Fast DDS' 5000-sample limit) and nothing is dropped or
+overwritten: a sink that cannot keep up slows the run down.  The sinks' window is the larger
+(default 1024 samples, 5 s of ground motion at dt 0.005 s, against 128 for the solver): a sink
+runs at the lowest scheduling priority (``vrbi launch``) and catches up in the cores' idle
+time, and its start-up or a burst of its own work must not hold the samples back (with one
+window of 128 for both, a Rerun logger busy for 0.6 s at the start held samples 128-237 of a
+rate-1 run for up to 56 ms).  A sink whose final report says it stopped (outcome other than "complete") ends the
 stream (reason ``aborted: ground_motion_publisher: sink <name> stopped: ...``).  On top of that:
 
 * ``rate > 0``: sample i is also not sent before ``t0 + i dt / rate`` (wall clock), with t0 the
@@ -64,7 +69,7 @@ from vrbi_ros.io.messages import (cdr_batch_header, cdr_stream_header, end_of_st
                                   new_run_id)
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
-from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DEFAULT_WINDOW, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
+from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DEFAULT_SINK_WINDOW, DEFAULT_WINDOW, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
                                 LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS, STREAM_QOS, STREAMS, keep_all,
                                 topic_types)
 from vrbi_ros.nodes.streams import BATCH_LIMIT, BatchPublisher
@@ -90,6 +95,9 @@ class GroundMotionPublisher(Node):
         self.start_on = declare(self, "start_on", "", "stream whose sample 0 of this run starts the rate clock "
                                 "(e.g. /vrbi/wheelset_safety: the end of the chain has answered); '' = the "
                                 "solver's BridgeState")
+        self.sink_window = declare(self, "sink_window", DEFAULT_SINK_WINDOW, "samples in flight ahead of the "
+                                   "slowest sink's acked_seq (see sinks); 0 = no flow control by the sinks",
+                                   unit="samples", low=0, high=4096)
         sinks = declare(self, "sinks", "", "sinks whose SinkReport acked_seq also paces the stream, comma-separated "
                         "(e.g. mcap_recorder,rerun_logger); '' = none")
         if self.start_on and self.start_on not in STREAMS:   # refused before any entity exists: a node
@@ -136,6 +144,7 @@ class GroundMotionPublisher(Node):
         pace = f"{self.rate:g} x real time" if self.rate > 0 else "as fast as the solver consumes"
         self.get_logger().info(f"run {self.run_name} ({self.run_id}): {self.n_steps + 1} samples of {self.dt} s, "
                                f"{pace}, window {self.window or 'off'}"
+                               + (f", sinks' window {self.sink_window or 'off'}" if self.sinks else "")
                                + (f" (paced by {', '.join(self.sinks)} too)" if self.sinks else "")
                                + f", excitation {scenario.excitation.label()}")
 
@@ -189,14 +198,18 @@ class GroundMotionPublisher(Node):
         if self.done:
             return
         now = time.monotonic()
-        acked = self.acked
+        sink_acked = min(self._sink_acked.values(), default=None)
         while self._next <= self.n_steps:
             i = self._next
-            if self.window and i > acked + self.window:
+            held_by_solver = self.window and i > self._acked + self.window
+            held_by_sinks = (self.window and self.sink_window and sink_acked is not None
+                             and i > sink_acked + self.sink_window)
+            if held_by_solver or held_by_sinks:
                 if self.rate > 0 and self._t0 is not None and not self._warned_slow \
                         and now > self._t0 + i * self.dt / self.rate + 1.0:
                     self._warned_slow = True
-                    slow = [s for s, a in self._sink_acked.items() if a < self._acked] or ["the solver"]
+                    slow = ([s for s, a in self._sink_acked.items() if a == sink_acked] if held_by_sinks
+                            else ["the solver"])
                     self.get_logger().warning(f"{', '.join(slow)} slower than {self.rate:g} x real time; "
                                               "the stream follows")
                 break

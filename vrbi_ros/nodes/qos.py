@@ -112,7 +112,7 @@ __all__ = [
     "GROUND_MOTION", "RUN_INFO", "END_OF_STREAM", "CONTACT_FORCES", "BRIDGE_STATE",
     "WHEELSET_SAFETY", "DERAILMENT_STATUS", "DIAGNOSTICS", "SINK_REPORT", "RUN_END", "STREAMS", "TOPICS",
     "STREAM_QOS", "LATCHED_QOS", "STATUS_QOS", "END_OF_STREAM_QOS", "DIAGNOSTICS_QOS", "SINK_REPORT_QOS",
-    "DEFAULT_WINDOW", "SAMPLE_TYPES", "topic_types", "sample_types", "qos_for", "keep_all", "FASTDDS_PROFILES_XML", "PROFILES_VARIABLES", "use_fastdds_profiles",
+    "DEFAULT_WINDOW", "DEFAULT_SINK_WINDOW", "SAMPLE_TYPES", "topic_types", "sample_types", "qos_for", "keep_all", "FASTDDS_PROFILES_XML", "PROFILES_VARIABLES", "use_fastdds_profiles",
 ]
 
 # ----------------------------------------------------------------------------- topic names
@@ -170,6 +170,10 @@ TOPICS: dict[str, tuple[str, QoSProfile]] = {
 #: 128 = 0.64 s of ground motion at dt 0.005 s: alternated runs at --max-speed gave 1.47-2.20x
 #: against 1.26-1.49x with 32, docs/benchmarks.md)
 DEFAULT_WINDOW = 128
+#: the sinks' flow-control window's default [samples]: at most this many samples in flight ahead
+#: of the slowest sink (the recorder, the Rerun logger), which runs at the lowest priority and
+#: catches up in idle time (``vrbi launch --sink-window``)
+DEFAULT_SINK_WINDOW = 1024
 
 #: stream -> the type of one sample ("package/Type"): what a stream's batches carry, and what a
 #: bag records of it (one record per sample, see :mod:`vrbi_ros.nodes.mcap_recorder`)
