@@ -186,14 +186,14 @@ LOGGER_DELAY_S = 0.01    # [s] per message: the Rerun logger slowed down (4 stre
 def test_multi_process_run_matches_the_batch_run(tmp_path):
     """The graph with both sinks slowed down on purpose: the numbers are the batch run's, the
     .rrd holds every YQ sample of every wheelset and the bag every sample of every stream; the
-    run waited for the logger (flow control: at most a window of 32 samples ahead of it, set so
-    that the 101 samples do not fit in one window), so its stream took at least the logger's time
-    for the samples beyond the window."""
+    run waited for the logger (flow control: at most a sinks' window of 32 samples ahead of it,
+    set so that the 101 samples do not fit in one window), so its stream took at least the
+    logger's time for the samples beyond the window."""
     from vrbi_ros.io.mcap_io import BagReader
 
     bag, rrd = tmp_path / "run.mcap", tmp_path / "run.rrd"
     proc = launch(["moving_train", "--cars", 1, "--duration", 0.5, "--max-speed", "--json", "--bag", bag,
-                   "--rrd", rrd, "--window", 32, "--param", f"rerun_logger:delay_per_message_s={LOGGER_DELAY_S}",
+                   "--rrd", rrd, "--window", 32, "--sink-window", 32, "--param", f"rerun_logger:delay_per_message_s={LOGGER_DELAY_S}",
                    "--param", "mcap_recorder:delay_per_message_s=0.002"], tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)
