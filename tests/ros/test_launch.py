@@ -186,13 +186,14 @@ LOGGER_DELAY_S = 0.01    # [s] per message: the Rerun logger slowed down (4 stre
 def test_multi_process_run_matches_the_batch_run(tmp_path):
     """The graph with both sinks slowed down on purpose: the numbers are the batch run's, the
     .rrd holds every YQ sample of every wheelset and the bag every sample of every stream; the
-    run waited for the logger (flow control: at most a window of 32 samples ahead of it), so its
-    stream took at least the logger's time for the samples beyond the window."""
+    run waited for the logger (flow control: at most a sinks' window of 32 samples ahead of it,
+    set so that the 101 samples do not fit in one window), so its stream took at least the
+    logger's time for the samples beyond the window."""
     from vrbi_ros.io.mcap_io import BagReader
 
     bag, rrd = tmp_path / "run.mcap", tmp_path / "run.rrd"
     proc = launch(["moving_train", "--cars", 1, "--duration", 0.5, "--max-speed", "--json", "--bag", bag,
-                   "--rrd", rrd, "--param", f"rerun_logger:delay_per_message_s={LOGGER_DELAY_S}",
+                   "--rrd", rrd, "--window", 32, "--sink-window", 32, "--param", f"rerun_logger:delay_per_message_s={LOGGER_DELAY_S}",
                    "--param", "mcap_recorder:delay_per_message_s=0.002"], tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)
@@ -597,3 +598,17 @@ def test_outputs_are_never_replaced_silently(tmp_path, capsys, monkeypatch):
     assert len(plan.run_id) == 36 and plan.params["run_id"] == plan.run_id
     code, out, err = run_cli(base + ["--param", "no_such_node:x=1"], capsys)
     assert code == 2 and "--param: node 'no_such_node' is not in this run's graph" in err
+
+
+
+def test_sinks_run_at_a_lower_priority():
+    """A sink's process (started with the launcher's preexec hook) runs at niceness SINK_NICENESS
+    above the launcher's (capped at 19), and so does a thread it starts."""
+    from vrbi_ros.cli.launch import SINK_NICENESS, _sink_child
+
+    probe = ("import os, threading; out = []; t = threading.Thread(target=lambda: out.append(os.nice(0)));"
+             " t.start(); t.join(); print(os.nice(0), out[0])")
+    got = subprocess.run([sys.executable, "-c", probe], preexec_fn=_sink_child, capture_output=True, text=True,
+                         timeout=60)
+    assert got.returncode == 0, got.stderr
+    assert list(map(int, got.stdout.split())) == [min(19, os.nice(0) + SINK_NICENESS)] * 2

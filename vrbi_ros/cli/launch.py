@@ -162,8 +162,14 @@ def add_parser(sub) -> None:
     add_scenario_overrides(p, record_help="ground-motion record (bundled name or file)")
     add_excitation_options(p)
     add_vehicle_options(p)
-    p.add_argument("--window", type=int, default=32, metavar="N",
-                   help="flow control: samples in flight ahead of the slowest of the solver and the sinks (default 32)")
+    p.add_argument("--window", type=int, default=128, metavar="N",
+                   help="flow control: samples in flight ahead of the slowest of the solver and the sinks (default 128)")
+    p.add_argument("--sink-window", type=int, default=1024, metavar="N",
+                   help="flow control: samples in flight ahead of the slowest sink (the recorder, the Rerun "
+                        "logger; default 1024)")
+    p.add_argument("--batch", type=int, default=16, metavar="N",
+                   help="samples per stream message at most: the samples released at one moment go together "
+                        "(at --rate 1 one; default 16)")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
                    help="abort if the run has not ended after S seconds of wall time (0: never)")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
@@ -235,6 +241,7 @@ def _plan(args) -> Plan:
     from vrbi_ros.io.messages import make_run_id, new_run_id
     from vrbi_ros.nodes import criteria_parameter, excitation_parameter
     from vrbi_ros.nodes.qos import WHEELSET_SAFETY
+    from vrbi_ros.nodes.streams import BATCH_LIMIT
 
     from .simulate import _scenario
 
@@ -242,6 +249,10 @@ def _plan(args) -> Plan:
         raise ValueError(f"--rate must be > 0 (x real time), got {args.rate}")
     if not 0 <= args.window <= 1000:
         raise ValueError(f"--window must be in 0..1000 samples, got {args.window}")
+    if not 0 <= args.sink_window <= 4096:
+        raise ValueError(f"--sink-window must be in 0..4096 samples, got {args.sink_window}")
+    if not 1 <= args.batch <= BATCH_LIMIT:
+        raise ValueError(f"--batch must be in 1..{BATCH_LIMIT} samples, got {args.batch}")
     if args.duration is not None and not args.duration >= 0:
         raise ValueError(f"--duration must be >= 0 s, got {args.duration}")
     args.pga_sweep = None
@@ -294,6 +305,7 @@ def _plan(args) -> Plan:
         "vehicle": vehicle_arg, "criteria": criteria_parameter(sc.criteria),
         "yq_filter_hz": float(sc.yq_filter_hz),      # for the monitor
         "run_id": run_id, "run_name": run_name, "rate": rate, "window": int(args.window),
+        "batch": int(args.batch), "sink_window": int(args.sink_window),
         "sinks": ",".join(plan.sinks),               # the publisher's flow control waits for them too
         "start_on": WHEELSET_SAFETY,                 # the rate clock starts when the monitor answers sample 0
     }
@@ -468,7 +480,7 @@ def _observer_node(run_id: str):
     from vrbi_msgs.msg import RunEnd
 
     from vrbi_ros.engine.safety import linear_validity
-    from vrbi_ros.io.messages import SequenceTally, cdr_stream_header, run_end_msg, sink_report_from_msg
+    from vrbi_ros.io.messages import BatchError, SequenceTally, batch_samples, cdr_batch_header, run_end_msg, sink_report_from_msg
     from vrbi_ros.nodes import create_drained_subscription
     from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM,
                                     GROUND_MOTION, LATCHED_QOS, RUN_END, RUN_INFO, SINK_REPORT, STREAMS, TOPICS,
@@ -523,37 +535,42 @@ def _observer_node(run_id: str):
             return False
 
         def _on_raw(self, topic: str, data: bytes, info) -> None:
-            """A message of :data:`RAW_STREAMS`: what the summary needs (run, seq, time) read from
-            its CDR bytes (:func:`~vrbi_ros.io.messages.cdr_stream_header`), nothing decoded."""
-            head = cdr_stream_header(data)
+            """A batch of :data:`RAW_STREAMS`: what the summary needs (run, seqs, times) read from
+            its CDR bytes (:func:`~vrbi_ros.io.messages.cdr_batch_header`), nothing decoded."""
+            head = cdr_batch_header(data)
             if head is None:
                 return
-            rid, seq, time_s = head
+            rid, seq, time_s, count, last_time_s = head
             if not self._own(rid):
                 return
-            self.counts[topic] += 1
-            self.tallies[topic].add(seq)
+            self.counts[topic] += count              # samples, as a bag counts them
+            for i in range(seq, seq + count):
+                self.tallies[topic].add(i)
             sent = info.get("source_timestamp", 0) * 1e-9 if isinstance(info, dict) else 0.0
             if topic == CONTACT_FORCES:
-                self.sim_time_s = max(self.sim_time_s, time_s)
+                self.sim_time_s = max(self.sim_time_s, last_time_s)
                 if seq == 0:
                     self.first_sample_wall = sent             # the solver's first step: the stream is on
             elif topic == WHEELSET_SAFETY:
                 self.last_sample_wall = max(self.last_sample_wall or 0.0, sent)
-                self.last_time_s = max(self.last_time_s, time_s)
+                self.last_time_s = max(self.last_time_s, last_time_s)
 
         def _on(self, topic: str, msg, info) -> None:
             if not self._mine(topic, msg):
                 return
-            self.counts[topic] += 1
             now = time.monotonic()
-            if topic in self.tallies:
-                self.tallies[topic].add(msg.seq)
-                # stream timing from the writers' source timestamps [ns], whenever we matched them
-                sent = info.get("source_timestamp", 0) * 1e-9 if isinstance(info, dict) else 0.0
-                if topic == BRIDGE_STATE:
-                    self.max_ballast = max(self.max_ballast, msg.max_ballast_relative_displacement_m)
-            elif topic == END_OF_STREAM:
+            if topic in self.tallies:                # BridgeState batches (decoded: the ballast maximum)
+                try:
+                    samples = batch_samples(msg)
+                except BatchError:                   # its samples stay missing in the tally: counted as lost
+                    return
+                self.counts[topic] += len(samples)
+                for m in samples:
+                    self.tallies[topic].add(m.seq)
+                    self.max_ballast = max(self.max_ballast, m.max_ballast_relative_displacement_m)
+                return
+            self.counts[topic] += 1
+            if topic == END_OF_STREAM:
                 if msg.topic in self.tallies and msg.topic not in self.eos:
                     self.eos[msg.topic] = msg
                     self.tallies[msg.topic].expected = int(msg.total_count)
@@ -1248,6 +1265,10 @@ def _die_with_parent() -> None:
 #: latency p50 / p99 45-69 / 116-174 ms at niceness 0 against 4.8-6.9 / 44-148 ms at 10; the
 #: Rerun logger sends a file recording in batches of 2000 messages, ~0.1 s of CPU every 2.5 s,
 #: which at equal priority stalled the solver and the monitor (docs/benchmarks.md, 2026-12-16).
+#: Not lower: under Linux' SCHED_IDLE policy (tried) a sink runs only on an idle core, so beside
+#: any busy job (a ``vrbi map``) it would starve and, by the flow control, stall the run; and it
+#: did not lower the rate-1 tail beyond what the sinks' own larger window (``--sink-window``) did
+#: (four alternated runs each, docs/benchmarks.md, 2026-12-16 evening).
 SINK_NICENESS = 10
 
 
@@ -1258,6 +1279,7 @@ def _sink_child() -> None:
         os.nice(SINK_NICENESS)
     except OSError:                              # pragma: no cover - not allowed: same priority
         pass
+
 
 
 def _signal(proc: subprocess.Popen, sig: int) -> None:

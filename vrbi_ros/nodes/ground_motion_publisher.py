@@ -2,7 +2,9 @@
 
 Publishes
     ``/vrbi/run_info`` (RunInfo, latched) once at start;
-    ``/vrbi/ground_motion`` (GroundMotion) samples seq 0 .. n_steps, sample i at t = i dt;
+    ``/vrbi/ground_motion`` (GroundMotion) samples seq 0 .. n_steps, sample i at t = i dt, in
+    batches (GroundMotionBatch, :mod:`vrbi_ros.nodes.streams`): the samples released at one
+    moment (by the rate clock and the window) go in one message of at most ``batch`` samples;
     ``/vrbi/end_of_stream`` (EndOfStream, topic ``/vrbi/ground_motion``) after the last one.
 Subscribes
     ``/vrbi/bridge_state`` (the solver's output: its seq acknowledges the sample of that seq);
@@ -23,13 +25,18 @@ arrays (empty under a uniform excitation: every zone moves with the main fields)
 Flow control - a bounded in-flight window
 -----------------------------------------
 Sample i is sent only when ``i <= acked + window``, where ``acked`` is the highest seq of the
-solver's BridgeState seen (the solver publishes one per sample it has stepped) and, for every
-sink named in the parameter ``sinks`` (``mcap_recorder,rerun_logger`` under the launcher), no
-more than that sink's ``acked_seq`` (SinkReport: every stream written up to that seq).  At most
-``window`` samples are therefore queued ahead of the slowest of the solver and the sinks,
-whatever their speed, so the reliable KEEP_ALL queues stay bounded (far below Fast DDS'
-5000-sample limit) and nothing is dropped or overwritten: a sink that cannot keep up slows the
-run down.  A sink whose final report says it stopped (outcome other than "complete") ends the
+solver's BridgeState seen (the solver publishes one per sample it has stepped), and, for every
+sink named in the parameter ``sinks`` (``mcap_recorder,rerun_logger`` under the launcher),
+``i <= acked_seq + sink_window`` with that sink's ``acked_seq`` (SinkReport: every stream
+written up to that seq).  At most ``window`` samples are therefore queued ahead of the solver
+and at most ``sink_window`` ahead of the slowest sink, whatever their speed, so the reliable
+KEEP_ALL queues stay bounded (far below Fast DDS' 5000-sample limit) and nothing is dropped or
+overwritten: a sink that cannot keep up slows the run down.  The sinks' window is the larger
+(default 1024 samples, 5 s of ground motion at dt 0.005 s, against 128 for the solver): a sink
+runs at the lowest scheduling priority (``vrbi launch``) and catches up in the cores' idle
+time, and its start-up or a burst of its own work must not hold the samples back (with one
+window of 128 for both, a Rerun logger busy for 0.6 s at the start held samples 128-237 of a
+rate-1 run for up to 56 ms).  A sink whose final report says it stopped (outcome other than "complete") ends the
 stream (reason ``aborted: ground_motion_publisher: sink <name> stopped: ...``).  On top of that:
 
 * ``rate > 0``: sample i is also not sent before ``t0 + i dt / rate`` (wall clock), with t0 the
@@ -55,15 +62,17 @@ import sys
 import time
 
 from rclpy.node import Node
-from vrbi_msgs.msg import BridgeState, EndOfStream, GroundMotion, RunInfo, SinkReport
+from vrbi_msgs.msg import EndOfStream, RunInfo, SinkReport
 
 from vrbi_ros.engine.studies.simulate import Simulation
-from vrbi_ros.io.messages import cdr_stream_header, end_of_stream_msg, ground_motion_to_msg, make_run_id, new_run_id
+from vrbi_ros.io.messages import (cdr_batch_header, cdr_stream_header, end_of_stream_msg, ground_motion_to_msg, make_run_id,
+                                  new_run_id)
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
-from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
+from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DEFAULT_SINK_WINDOW, DEFAULT_WINDOW, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
                                 LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS, STREAM_QOS, STREAMS, keep_all,
                                 topic_types)
+from vrbi_ros.nodes.streams import BATCH_LIMIT, BatchPublisher
 
 
 class GroundMotionPublisher(Node):
@@ -76,13 +85,19 @@ class GroundMotionPublisher(Node):
         declare_scenario_parameters(self)
         self.rate = declare(self, "rate", 1.0, "speed of the stream: rate x real time; 0 = as fast as the "
                             "solver consumes", unit="-", low=0.0, high=10000.0)
-        self.window = declare(self, "window", 32, "samples in flight ahead of the solver's acknowledgement; "
+        self.window = declare(self, "window", DEFAULT_WINDOW, "samples in flight ahead of the solver's acknowledgement; "
                               "0 = no flow control", unit="samples", low=0, high=1000)
+        self.batch = declare(self, "batch", 16, "samples per GroundMotionBatch at most: the samples the rate "
+                             "clock and the window release at one moment go out in one message", unit="samples",
+                             low=1, high=BATCH_LIMIT)
         run_id = declare_run_id(self)
         run_name = declare(self, "run_name", "", "readable name of the run; '' = <scenario>_<record>_<pga>gal_<UTC time>")
         self.start_on = declare(self, "start_on", "", "stream whose sample 0 of this run starts the rate clock "
                                 "(e.g. /vrbi/wheelset_safety: the end of the chain has answered); '' = the "
                                 "solver's BridgeState")
+        self.sink_window = declare(self, "sink_window", DEFAULT_SINK_WINDOW, "samples in flight ahead of the "
+                                   "slowest sink's acked_seq (see sinks); 0 = no flow control by the sinks",
+                                   unit="samples", low=0, high=4096)
         sinks = declare(self, "sinks", "", "sinks whose SinkReport acked_seq also paces the stream, comma-separated "
                         "(e.g. mcap_recorder,rerun_logger); '' = none")
         if self.start_on and self.start_on not in STREAMS:   # refused before any entity exists: a node
@@ -110,11 +125,11 @@ class GroundMotionPublisher(Node):
         self._warned_slow = False
 
         self._run_info_pub = self.create_publisher(RunInfo, RUN_INFO, LATCHED_QOS)
-        self._motion_pub = self.create_publisher(GroundMotion, GROUND_MOTION, STREAM_QOS)
+        self._motion_pub = BatchPublisher(self, GROUND_MOTION, limit=self.batch)
         self._eos_pub = self.create_publisher(EndOfStream, END_OF_STREAM, END_OF_STREAM_QOS)
         self._run_info_pub.publish(run_info_for(self.sim, self.run_id, self.run_name))
         # raw: the acknowledgement is the seq only, read from the CDR bytes (nothing decoded)
-        self.create_subscription(BridgeState, BRIDGE_STATE, self._on_ack, STREAM_QOS, raw=True)
+        self.create_subscription(topic_types()[BRIDGE_STATE], BRIDGE_STATE, self._on_ack, STREAM_QOS, raw=True)
         self._started = not self.start_on         # the chain's end has answered sample 0
         self._start_sub = None
         if self.start_on:
@@ -129,15 +144,16 @@ class GroundMotionPublisher(Node):
         pace = f"{self.rate:g} x real time" if self.rate > 0 else "as fast as the solver consumes"
         self.get_logger().info(f"run {self.run_name} ({self.run_id}): {self.n_steps + 1} samples of {self.dt} s, "
                                f"{pace}, window {self.window or 'off'}"
+                               + (f", sinks' window {self.sink_window or 'off'}" if self.sinks else "")
                                + (f" (paced by {', '.join(self.sinks)} too)" if self.sinks else "")
                                + f", excitation {scenario.excitation.label()}")
 
     # ------------------------------------------------------------------ callbacks
     def _on_ack(self, data: bytes) -> None:
-        head = cdr_stream_header(data)
+        head = cdr_batch_header(data)
         if head is None or not self.runs.accept(BRIDGE_STATE, head[0]):
             return
-        seq = head[1]
+        seq = head[1] + head[3] - 1                # the batch's last sample
         if seq > self._acked:
             if self._acked < 0 and self._t0 is None and self._started:
                 self._t0 = time.monotonic()      # the rate clock starts when the solver answers sample 0
@@ -182,14 +198,18 @@ class GroundMotionPublisher(Node):
         if self.done:
             return
         now = time.monotonic()
-        acked = self.acked
+        sink_acked = min(self._sink_acked.values(), default=None)
         while self._next <= self.n_steps:
             i = self._next
-            if self.window and i > acked + self.window:
+            held_by_solver = self.window and i > self._acked + self.window
+            held_by_sinks = (self.window and self.sink_window and sink_acked is not None
+                             and i > sink_acked + self.sink_window)
+            if held_by_solver or held_by_sinks:
                 if self.rate > 0 and self._t0 is not None and not self._warned_slow \
                         and now > self._t0 + i * self.dt / self.rate + 1.0:
                     self._warned_slow = True
-                    slow = [s for s, a in self._sink_acked.items() if a < self._acked] or ["the solver"]
+                    slow = ([s for s, a in self._sink_acked.items() if a == sink_acked] if held_by_sinks
+                            else ["the solver"])
                     self.get_logger().warning(f"{', '.join(slow)} slower than {self.rate:g} x real time; "
                                               "the stream follows")
                 break
@@ -204,6 +224,7 @@ class GroundMotionPublisher(Node):
             zones = self.sim.zone_sample(i) if self.zoned else None
             self._motion_pub.publish(ground_motion_to_msg(i, i * self.dt, acc, vel, disp, zones, run_id=self.run_id))
             self._next = i + 1
+        self._motion_pub.flush()                 # what was released now: one message (up to ``batch``)
         if self._next > self.n_steps:
             self._finish("completed")
 
