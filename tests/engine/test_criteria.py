@@ -143,3 +143,31 @@ def test_update_batch_returns_the_signals_and_peaks_match_the_report():
     for c in CRITERIA:
         assert peaks[c] == {"peak": report[c]["peak"], "exceeded": report[c]["exceeded"]}, c
     assert any(e["exceeded"] for e in peaks.values())
+
+
+def test_running_peaks_are_the_peaks_after_each_row():
+    """running_peaks(signals of a block) row i = peaks() once rows 0..i of the same signals are
+    absorbed, row by row, after an earlier block (exact: the same maxima of the same values);
+    absorbing the block in two parts gives update_batch's report."""
+    rng = np.random.default_rng(11)
+    shape = (2, 4, 2)
+    Q0 = np.full(shape, 7.0e4)
+    make = lambda: CriteriaTracker(CriteriaConfig(), dt=0.005, speed=50.0, Q0=Q0, shape=shape)  # noqa: E731
+    block, rowwise, whole = make(), make(), make()
+    V = Q0 * (1 + 0.5 * rng.standard_normal((60,) + shape))
+    H = 2.5e4 * rng.standard_normal((60,) + shape)
+    t = np.arange(60) * 0.005
+    for tr in (block, rowwise, whole):
+        tr.update_batch(t[:20], V[:20], H[:20])
+    sig = block.signals(V[20:], H[20:])
+    expected = block.running_peaks(sig)
+    assert len(expected) == 40 and list(expected[0]) == list(CRITERIA)
+    for i in range(40):
+        rowwise.absorb(t[20 + i:21 + i], {c: None if s is None else s[i:i + 1] for c, s in sig.items()})
+        assert rowwise.peaks() == expected[i], i
+    assert any(not expected[0][c]["exceeded"] and expected[-1][c]["exceeded"] for c in CRITERIA) or \
+        all(e["exceeded"] for e in expected[0].values())
+    block.absorb(t[20:45], {c: None if s is None else s[:25] for c, s in sig.items()})
+    block.absorb(t[45:], {c: None if s is None else s[25:] for c, s in sig.items()})
+    whole.update_batch(t[20:], V[20:], H[20:])
+    assert block.report() == whole.report()

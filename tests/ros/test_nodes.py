@@ -510,6 +510,55 @@ def test_monitor_levels_statuses_and_end(harness):
     assert [m.criteria_exceeded_so_far[0] for m in safety_box] == [False, False, True, True, True]
 
 
+def test_monitor_judges_a_batch_as_its_samples_one_by_one(harness):
+    """40 samples (filtered at 20 Hz, at 36 km/h: every criterion applies) whose YQ crosses both
+    levels and several limits inside batches of 7: the WheelsetSafety and the statuses equal,
+    field by field, those of a second monitor fed the same samples one per batch."""
+    from vrbi_ros.nodes.derailment_monitor import DerailmentMonitor
+
+    safety_box = harness.listen(WheelsetSafety, Q.WHEELSET_SAFETY)
+    statuses = harness.listen(DerailmentStatus, Q.DERAILMENT_STATUS, Q.STREAM_QOS)
+    eos = harness.listen(EndOfStream, Q.END_OF_STREAM, Q.END_OF_STREAM_QOS)
+    monitors = {r: harness.add(DerailmentMonitor, yq_filter_hz=20.0, run_id=r) for r in ("block", "single")}
+    cf = harness.node.create_publisher(Q.topic_types()[Q.CONTACT_FORCES], Q.CONTACT_FORCES, Q.STREAM_QOS)
+    info_pub, end_pub = harness.publisher(RunInfo, Q.RUN_INFO), harness.publisher(EndOfStream, Q.END_OF_STREAM)
+    rng = np.random.default_rng(5)
+    h = np.concatenate([np.zeros(3), np.linspace(0.0, 2.2e5, 20), 1.2e5 * rng.random(17)])
+    v = 7.0e4 * (1.0 - 0.8 * (np.arange(40) == 30))                   # one wheel unloads at seq 30
+    samples = {}
+    for r in monitors:
+        info_pub.publish(run_info(r, speed_kmh=36.0))
+        msgs = []
+        for seq in range(40):
+            m = forces_msg(seq, h[seq], run_id=r)
+            m.vertical_force_n[2] = float(v[seq])                        # car 1, wheelset 2, left wheel
+            msgs.append(m)
+        samples[r] = msgs
+    for k in range(0, 40, 7):
+        cf.publish(M.batch_msg(samples["block"][k:k + 7]))
+    for m in samples["single"]:
+        cf.publish(M.batch_msg([m]))
+    for r in monitors:
+        end_pub.publish(M.end_of_stream_msg(Q.CONTACT_FORCES, 39, 40, 0.195, "completed", run_id=r))
+    assert harness.spin_until(lambda: len(eos_of(eos, Q.WHEELSET_SAFETY)) == 2 and all(m.done for m in monitors.values()))
+    harness.spin_for(0.3)
+    by_run = {r: [m for m in safety_box if m.run_id == r] for r in monitors}
+    assert [m.seq for m in by_run["block"]] == [m.seq for m in by_run["single"]] == list(range(40))
+    assert max(b.count for b in harness.batches[Q.WHEELSET_SAFETY] if b.run_id == "block") == 7
+    for a_, b_ in zip(by_run["block"], by_run["single"]):
+        b_.run_id = a_.run_id
+        assert a_ == b_, a_.seq
+    st = {r: [m for m in statuses if m.run_id == r] for r in monitors}
+    assert len(st["block"]) == len(st["single"]) >= 4
+    for a_, b_ in zip(st["block"], st["single"]):
+        b_.run_id = a_.run_id
+        assert repr(a_) == repr(b_), a_.seq                              # repr: NaN fields compare equal
+    assert {c.name for c in st["block"][-1].criteria if c.exceeded} >= {"yq", "wheel_yq", "yq_duration"}
+    assert [s_.level for s_ in st["block"]][:3] == [0, 1, 2]
+    assert {round(s_.current_time_s / 0.005) % 7 for s_ in st["block"][1:3]} - {0}     # inside a batch
+    assert monitors["block"].criteria_report() == monitors["single"].criteria_report()
+
+
 def test_monitor_criteria_from_run_info_limits(harness):
     """RunInfo at 36 km/h with an unloading limit of 0.1: the left wheel of wheelset 2 drops to
     V = 60 kN at seq 2 (unloading 1/7): a status at seq 2 with the level still safe, unloading

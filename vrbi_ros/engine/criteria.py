@@ -197,8 +197,13 @@ class CriteriaTracker:
         """Add ``len(times)`` consecutive steps: times [s], forces (n, cars, 4, 2) [N],
         optionally the wheelsets' positions x (n, cars, 4) [m] for the report.  Returns those
         steps' signals (:meth:`signals`: computed once, for the peaks and for the caller)."""
+        return self.absorb(times, self.signals(V, H), x)
+
+    def absorb(self, times, sig: dict, x=None) -> dict:
+        """Add the steps whose signals :meth:`signals` returned (all of them, or a leading part
+        of every array; the parts in order): the peaks and first exceedances.  Returns ``sig``.
+        :meth:`update_batch` is :meth:`signals` then this."""
         times = np.asarray(times, dtype=float).reshape(-1)
-        sig = self.signals(V, H)
         for c, s in sig.items():
             if s is None or s.size == 0:
                 continue
@@ -218,6 +223,26 @@ class CriteriaTracker:
                     self._x[c, "first"] = None if x is None else float(self._wheelset_x(x, r, j, c))
         self._steps += times.size
         return sig
+
+    def running_peaks(self, sig: dict) -> list[dict]:
+        """For each row of ``sig`` (the signals of the next steps, from :meth:`signals`, not yet
+        absorbed): :meth:`peaks` as it will be once the steps up to that row are absorbed."""
+        n = next(len(s) for s in sig.values() if s is not None)
+        rows = [{} for _ in range(n)]
+        for c in CRITERIA:
+            value, idx = self._peak[c][0], self._peak[c][1]
+            before = self._first[c] is not None
+            s = sig.get(c)
+            if s is None:
+                for row in rows:
+                    row[c] = {"peak": None if idx is None else value, "exceeded": before}
+                continue
+            flat = s.reshape(n, -1)
+            peak = np.maximum.accumulate(np.maximum(flat.max(axis=1), value))
+            hit = np.logical_or.accumulate((flat > self.cfg.limit(c)).any(axis=1)) | before
+            for row, p, h in zip(rows, peak.tolist(), hit.tolist()):
+                row[c] = {"peak": None if p == -np.inf else p, "exceeded": h}
+        return rows
 
     def peaks(self) -> dict:
         """Every criterion's running peak (None before it has one) and whether it has been

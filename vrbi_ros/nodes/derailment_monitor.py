@@ -42,6 +42,7 @@ from __future__ import annotations
 import sys
 from collections import deque
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from std_msgs.msg import Header
@@ -90,6 +91,7 @@ class DerailmentMonitor(Node):
         self.force_filter: safety.ContactForceFilter | None = None
         self.dt: float | None = None             # [s] from RunInfo
         self._pending: deque = deque()           # ContactForces received before the RunInfo
+        self._block: list = []                   # this batch's samples, consumed at its end
         self._pending_eos: list = []             # EndOfStreams received before it
         self._shape: tuple[int, int] | None = None
         self._status_seq = 0
@@ -109,7 +111,7 @@ class DerailmentMonitor(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
         self.create_subscription(RunInfo, RUN_INFO, self._on_run_info, keep_all(LATCHED_QOS))
         self.create_subscription(EndOfStream, END_OF_STREAM, self._on_end_of_stream, keep_all(END_OF_STREAM_QOS))
-        subscribe_stream(self, CONTACT_FORCES, self._on_contact_forces, on_batch_end=self._safety_pub.flush,
+        subscribe_stream(self, CONTACT_FORCES, self._on_contact_forces, on_batch_end=self._end_of_batch,
                          on_bad_batch=self._on_bad_batch)
         self._timer = self.create_timer(period, self._publish_diagnostics)
 
@@ -141,10 +143,8 @@ class DerailmentMonitor(Node):
         self.get_logger().info(f"run {self.run_id}: excitation {self.excitation or 'not given'}, "
                                f"vehicle {self.vehicle or 'not given'}")
         pending, self._pending = self._pending, deque()
-        for m in pending:                        # received before the run was known: keep this run's
-            if not self.done and self.runs.accept(CONTACT_FORCES, m.run_id):
-                self._consume(m)
-        self._safety_pub.flush()
+        self._block = [m for m in pending if self.runs.accept(CONTACT_FORCES, m.run_id)]   # received before
+        self._end_of_batch()                                                              # the run was known
         eos, self._pending_eos = self._pending_eos, []
         for m in eos:
             self._on_end_of_stream(m)
@@ -170,39 +170,95 @@ class DerailmentMonitor(Node):
         if self.dt is None:
             self._pending.append(msg)
             return
-        self._consume(msg)
+        self._block.append(msg)
 
-    def _consume(self, msg: ContactForces) -> None:
+    def _end_of_batch(self) -> None:
+        """Consume the batch's samples, then send their WheelsetSafety as one batch."""
+        block, self._block = self._block, []
+        if block and not self.done:
+            self._consume(block)
+        self._safety_pub.flush()
+
+    def _consume(self, msgs: list) -> None:
+        """The samples of a batch, in seq order: checked, filtered, and judged together (the
+        numbers of one sample at a time: every index is elementwise or a running maximum)."""
+        forces, error = [], None
+        for m in msgs:                           # the samples before a bad one are still judged
+            try:
+                self.checker.check(m.seq)
+                got = contact_forces_from_msg(m)
+                shape = self._shape or (forces[0][0].shape[:2] if forces else got[0].shape[:2])
+                if got[0].shape[:2] != shape:
+                    raise ValueError(f"train changed from {shape} to {got[0].shape[:2]} (cars, wheelsets) "
+                                     f"at seq {m.seq}")
+            except ValueError as exc:            # SequenceError is a ValueError
+                error = str(exc)
+                break
+            forces.append(got)
+        msgs = msgs[:len(forces)]
+        if msgs:
+            self._judge_all(msgs, forces)
+        if error is not None and not self.done:
+            self._fail(error)
+
+    def _judge_all(self, msgs: list, forces: list) -> None:
         try:
-            self.checker.check(msg.seq)
-            V, H, x = contact_forces_from_msg(msg)
-            if self._shape is None:
+            if self._shape is None:             # seq 0: the static state, where the filter starts
+                V, H, _ = forces[0]
                 self._shape = V.shape[:2]
                 self.tracker = safety.SafetyTracker(*self._shape)
                 self.force_filter = safety.ContactForceFilter(self.dt, self.yq_filter_hz, V, H)
-                Vf, Hf = V, H                    # seq 0: the static state, where the filter starts
                 # Q0: the (filtered) wheel loads at t = 0, as Simulation.criteria_report takes them
-                self.criteria = CriteriaTracker(self.criteria_cfg, dt=self.dt, speed=self.speed, Q0=Vf,
-                                                shape=Vf.shape)
-            elif V.shape[:2] != self._shape:
-                raise ValueError(f"train changed from {self._shape} to {V.shape[:2]} (cars, wheelsets) "
-                                 f"at seq {msg.seq}")
+                self.criteria = CriteriaTracker(self.criteria_cfg, dt=self.dt, speed=self.speed, Q0=V,
+                                                shape=V.shape)
+                filtered = [(V, H)]
             else:
-                Vf, Hf = self.force_filter.step(V, H)
-        except ValueError as exc:                # SequenceError is a ValueError; also a bad cutoff
+                filtered = []
+            for V, H, _ in forces[len(filtered):]:
+                filtered.append(self.force_filter.step(V, H))
+        except ValueError as exc:                # a bad cutoff
             self._fail(str(exc))
             return
+        times = np.array([m.time_s for m in msgs])
+        Vf, Hf = np.stack([v for v, _ in filtered]), np.stack([h for _, h in filtered])
+        x = np.stack([f[2] for f in forces])
         res = safety.wheelset_yq(Vf, Hf)
-        self.tracker.update(msg.time_s, Vf, Hf)
+        sig = self.criteria.signals(Vf, Hf)
+        start = 0
+        while start < len(msgs):                 # up to the next status (a level change, a criterion
+            start = self._judge(msgs, times, Vf, Hf, x, res, sig, start)   # exceeded first), then on
+        self._maybe_finish()
+
+    def _judge(self, msgs, times, Vf, Hf, x, res, sig, start: int) -> int:
+        """Rows ``start``.. of a batch up to (and with) the first that calls for a status: their
+        WheelsetSafety, the trackers advanced over them, then the status; returns the next row."""
+        before = self.tracker.summary()
+        part = {c: None if v is None else v[start:] for c, v in sig.items()}
+        peaks = self.criteria.running_peaks(part)
+        rows_yq = res.yq[start:].reshape(len(peaks), -1).max(axis=1)
+        max_yq = np.maximum.accumulate(np.maximum(rows_yq, before.max_yq))            # SafetyTracker's, per row
+        level = np.maximum.accumulate(np.maximum(res.level[start:].reshape(len(peaks), -1).max(axis=1),
+                                                 before.level))
+        n = len(peaks)
+        for i in range(n):                       # the first row with a status to send
+            exceeded = {c for c, e in peaks[i].items() if e["exceeded"]}
+            if level[i] != self._status_level or exceeded - self._exceeded:
+                n = i + 1
+                break
+        end = start + n
+        for i in range(n):
+            k = start + i
+            signals = {c: None if v is None else v[k] for c, v in sig.items()}
+            self._safety_pub.publish(wheelset_safety_to_msg(msgs[k].seq, msgs[k].time_s, res.yq[k], res.syq[k],
+                                                            res.level[k], float(max_yq[i]), int(level[i]),
+                                                            criteria_signals=signals, criteria_report=peaks[i],
+                                                            run_id=self.run_id))
+        self.tracker.update_batch(times[start:end], Vf[start:end], Hf[start:end])
+        self.criteria.absorb(times[start:end], {c: None if v is None else v[start:end] for c, v in sig.items()},
+                             x[start:end])
+        self._last_time = float(times[end - 1])
         s = self.tracker.summary()
-        rows = self.criteria.update_batch([msg.time_s], Vf[None], Hf[None], x[None])   # this step's signals
-        signals = {k: (None if v is None else v[0]) for k, v in rows.items()}
-        peaks = self.criteria.peaks()
-        self._safety_pub.publish(wheelset_safety_to_msg(msg.seq, msg.time_s, res.yq, res.syq, res.level,
-                                                        s.max_yq, s.level, criteria_signals=signals,
-                                                        criteria_report=peaks, run_id=self.run_id))
-        self._last_time = msg.time_s
-        exceeded = {c for c, e in peaks.items() if e["exceeded"]}
+        exceeded = {c for c, e in self.criteria.peaks().items() if e["exceeded"]}
         new = sorted(exceeded - self._exceeded, key=CRITERIA.index)
         report = self.criteria.report() if new else None        # the places, for the log
         for c in new:
@@ -214,10 +270,10 @@ class DerailmentMonitor(Node):
         self._exceeded = exceeded
         if s.level != self._status_level or new:
             if self._status_level >= 0 and s.level != self._status_level:
-                self.get_logger().warning(f"level {safety.level_name(s.level)} at t = {msg.time_s:.3f} s "
+                self.get_logger().warning(f"level {safety.level_name(s.level)} at t = {self._last_time:.3f} s "
                                           f"(max YQ {s.max_yq:.4f})")
             self._publish_status(s)
-        self._maybe_finish()
+        return end
 
     # ------------------------------------------------------------------ status
     def _summary(self):
