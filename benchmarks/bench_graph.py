@@ -1,8 +1,10 @@
 """Benchmark: the default scenario through the multi-process node graph (`vrbi launch`).
 
 1. ``--max-speed``: the whole graph (publisher, solver, monitor, MCAP recorder, Rerun logger,
-   each its own process): streaming time from the first GroundMotion to the last
-   WheelsetSafety seen by an observer, simulated seconds per streaming second (target >= 10),
+   each its own process): the launch summary's ``real_time_factor`` (target >= 10) and the
+   streaming time from the first GroundMotion to the last WheelsetSafety seen by an observer
+   (only when it saw every GroundMotion as it was sent: after a late match the history reaches
+   it in one burst, and its time would be too short),
    and the messages lost (from the launcher's own count and the observer's seq check).  The
    first GroundMotion goes out as soon as the publisher is up, possibly while the solver is
    still building its model, so ``stepping_s`` / ``stepping_factor`` also give the time from
@@ -92,7 +94,10 @@ def observe_run(launch_args: list[str]) -> dict:
     late = {i for i in range(n) if i in gm and i in cf and cf[i] < gm[i]}
     common = [i for i in range(n) if i in gm and i in ws and i not in late]
     lat = np.array([ws[i] - gm[i] for i in common])
-    stream = (max(ws.values()) - min(gm.values())) if ws and gm else float("nan")
+    # the observer's own streaming time holds only if it saw the GroundMotion as it was sent: a
+    # late match hands it the history in one burst (then the launcher's real_time_factor alone)
+    live = bool(gm) and not late and all(i in gm for i in range(n))
+    stream = (max(ws.values()) - min(gm.values())) if ws and live else float("nan")
     stepping = (max(ws.values()) - min(ws.values())) if ws else float("nan")
     return {"launch_wall_s": wall, "streaming_s": stream, "stepping_s": stepping,
             "launch_real_time_factor": summary.get("real_time_factor"),
@@ -130,10 +135,12 @@ def main() -> None:
     fast["realtime_factor"] = fast["simulated_time_s"] / fast["streaming_s"]
     fast["stepping_factor"] = fast["simulated_time_s"] / fast["stepping_s"]
     paced = observe_run(["--rate", "1", *common])
-    print(f"max speed: {fast['simulated_time_s']:.2f} s simulated streamed in {fast['streaming_s']:.2f} s "
-          f"-> {fast['realtime_factor']:.2f} x real time (target 10); launch wall {fast['launch_wall_s']:.1f} s; "
+    seen = (f"the observer: streamed in {fast['streaming_s']:.2f} s -> {fast['realtime_factor']:.2f} x"
+            if fast["streaming_s"] == fast["streaming_s"] else "the observer matched late: no streaming time of its own")
+    print(f"max speed: launch summary real_time_factor {fast['launch_real_time_factor']:.2f} (target 10), "
+          f"{fast['simulated_time_s']:.2f} s simulated; {seen}; launch wall {fast['launch_wall_s']:.1f} s; "
           f"messages lost {fast['messages_lost']}; first to last WheelsetSafety {fast['stepping_s']:.2f} s -> "
-          f"{fast['stepping_factor']:.2f} x (launch summary real_time_factor {fast['launch_real_time_factor']})")
+          f"{fast['stepping_factor']:.2f} x")
     series = paced.pop("latency_series")
     fast.pop("latency_series")
     if args.latency_csv:
