@@ -8,8 +8,9 @@
 # first four fields, so a reader of the raw bytes finds run_id, seq and time_s at the same
 # offsets) and say how many follow.
 #
-# Invariants (checked by every reader): count == len(samples) >= 1; samples[i].seq == seq + i;
-# samples[i].run_id == run_id; samples[0].time_s == time_s; samples[-1].time_s == last_time_s.
+# Invariants, checked by every reader that decodes a batch: count == len(samples) >= 1;
+# samples[i].seq == seq + i; samples[i].run_id == run_id.  time_s and last_time_s repeat the
+# first and the last sample's times, for readers of the raw bytes.
 
 string run_id                   # [-] the run of every sample (RunInfo.run_id, a UUID); first field (read from the raw bytes)
 uint64 seq                      # [-] seq of the first sample

@@ -566,14 +566,10 @@ def cdr_stream_header(data: bytes) -> tuple[str, int, float] | None:
     the raw CDR bytes, without decoding the rest; None when ``data`` is not such a message.  In
     the CDR body (after the 4-byte encapsulation header) the uint64 and the float64 are aligned
     to 8 bytes, the stamp's two 4-byte integers to 4."""
-    run_id = cdr_run_id(data)
-    if run_id is None:
+    got = _cdr_after_run_id(data, "Q8xd")          # seq; stamp at + 8; time_s at + 16
+    if got is None:
         return None
-    n = len(run_id.encode("utf-8")) + 1
-    pos = 4 + ((4 + n + 7) // 8) * 8             # seq; stamp at + 8; time_s at + 16
-    if pos + 24 > len(data):
-        return None
-    seq, time_s = struct.unpack_from("<Q8xd" if data[1] & 1 else ">Q8xd", data, pos)
+    run_id, (seq, time_s) = got
     return run_id, int(seq), float(time_s)
 
 
@@ -582,21 +578,32 @@ def cdr_batch_header(data: bytes) -> tuple[str, int, float, int, float] | None:
     (``GroundMotionBatch``, ...: the first sample's ``run_id, seq, stamp, time_s`` as in
     :func:`cdr_stream_header`, then ``count`` (uint32) and ``last_time_s`` (float64, aligned to 8))
     from the raw CDR bytes; None when ``data`` is not such a message."""
+    got = _cdr_after_run_id(data, "Q8xdI4xd")      # seq; stamp + 8; time_s + 16; count + 24; last_time_s + 32
+    if got is None:
+        return None
+    run_id, (seq, time_s, count, last) = got
+    return run_id, int(seq), float(time_s), int(count), float(last)
+
+
+def _cdr_after_run_id(data: bytes, fields: str) -> tuple[str, tuple] | None:
+    """``(run_id, values)``: the run id of a serialized message whose first field it is and the
+    ``struct`` ``fields`` that follow it from the next 8-byte boundary of the CDR body (which
+    starts after the 4-byte encapsulation header); None when ``data`` is too short or not such
+    a message."""
     run_id = cdr_run_id(data)
     if run_id is None:
         return None
     n = len(run_id.encode("utf-8")) + 1
-    pos = 4 + ((4 + n + 7) // 8) * 8             # seq; stamp + 8; time_s + 16; count + 24; last_time_s + 32
-    if pos + 40 > len(data):
+    pos = 4 + ((4 + n + 7) // 8) * 8
+    fmt = ("<" if data[1] & 1 else ">") + fields
+    if pos + struct.calcsize(fmt) > len(data):
         return None
-    seq, time_s, count, last = struct.unpack_from("<Q8xdI4xd" if data[1] & 1 else ">Q8xdI4xd", data, pos)
-    return run_id, int(seq), float(time_s), int(count), float(last)
+    return run_id, struct.unpack_from(fmt, data, pos)
 
 
 #: sample type -> its batch type (the message a stream topic carries)
 BATCH_OF = {GroundMotion: GroundMotionBatch, ContactForces: ContactForcesBatch, BridgeState: BridgeStateBatch,
             WheelsetSafety: WheelsetSafetyBatch}
-_SAMPLE_OF = {b: s for s, b in BATCH_OF.items()}
 
 
 class BatchError(ValueError):

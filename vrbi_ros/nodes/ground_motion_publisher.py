@@ -33,11 +33,11 @@ and at most ``sink_window`` ahead of the slowest sink, whatever their speed, so 
 KEEP_ALL queues stay bounded (far below Fast DDS' 5000-sample limit) and nothing is dropped or
 overwritten: a sink that cannot keep up slows the run down.  The sinks' window is the larger
 (default 1024 samples, 5 s of ground motion at dt 0.005 s, against 128 for the solver): a sink
-runs at the lowest scheduling priority (``vrbi launch``) and catches up in the cores' idle
-time, and its start-up or a burst of its own work must not hold the samples back (with one
-window of 128 for both, a Rerun logger busy for 0.6 s at the start held samples 128-237 of a
-rate-1 run for up to 56 ms).  A sink whose final report says it stopped (outcome other than "complete") ends the
-stream (reason ``aborted: ground_motion_publisher: sink <name> stopped: ...``).  On top of that:
+runs at a lower scheduling priority (niceness 10 under ``vrbi launch``) and catches up when
+the cores have time, and its start-up or a burst of its own work must not hold the samples
+back (with one window of 128 for both, a Rerun logger busy for 0.6 s at the start held samples
+128-237 of a rate-1 run for up to 56 ms).  A sink whose final report says it stopped (outcome
+other than "complete") ends the stream (reason ``aborted: ground_motion_publisher: sink <name> stopped: ...``).  On top of that:
 
 * ``rate > 0``: sample i is also not sent before ``t0 + i dt / rate`` (wall clock), with t0 the
   moment the solver has answered sample 0 (so its start-up, building the model, is not counted)
@@ -65,13 +65,13 @@ from rclpy.node import Node
 from vrbi_msgs.msg import EndOfStream, RunInfo, SinkReport
 
 from vrbi_ros.engine.studies.simulate import Simulation
-from vrbi_ros.io.messages import (cdr_batch_header, cdr_stream_header, end_of_stream_msg, ground_motion_to_msg, make_run_id,
-                                  new_run_id)
+from vrbi_ros.io.messages import (cdr_batch_header, cdr_stream_header, end_of_stream_msg, ground_motion_to_msg,
+                                  make_run_id, new_run_id)
 from vrbi_ros.nodes import (RunFilter, declare, declare_run_id, declare_scenario_parameters, run_info_for, run_node,
                             scenario_from_parameters, wait_all_acked)
-from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DEFAULT_SINK_WINDOW, DEFAULT_WINDOW, END_OF_STREAM, END_OF_STREAM_QOS, GROUND_MOTION,
-                                LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS, STREAM_QOS, STREAMS, keep_all,
-                                topic_types)
+from vrbi_ros.nodes.qos import (BRIDGE_STATE, CONTACT_FORCES, DEFAULT_SINK_WINDOW, DEFAULT_WINDOW, END_OF_STREAM,
+                                END_OF_STREAM_QOS, GROUND_MOTION, LATCHED_QOS, RUN_INFO, SINK_REPORT, SINK_REPORT_QOS,
+                                STREAM_QOS, STREAMS, keep_all, topic_types)
 from vrbi_ros.nodes.streams import BATCH_LIMIT, BatchPublisher
 
 
@@ -180,11 +180,6 @@ class GroundMotionPublisher(Node):
         if msg.acked_seq > self._sink_acked[msg.sink]:
             self._sink_acked[msg.sink] = int(msg.acked_seq)
             self._pump()
-
-    @property
-    def acked(self) -> int:
-        """The highest seq every pacing reader (the solver and each sink) has answered."""
-        return min([self._acked, *self._sink_acked.values()])
 
     def _on_end_of_stream(self, msg: EndOfStream) -> None:
         if not self.runs.accept(END_OF_STREAM, msg.run_id):

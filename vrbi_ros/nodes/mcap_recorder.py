@@ -62,11 +62,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message, serialize_message
 
 from vrbi_ros.io.mcap_io import BagWriter, DEFAULT_CHUNK_SIZE, DEFAULT_MAX_CHUNK_AGE_S, SchemaNotFoundError
-from vrbi_ros.io.messages import BatchError, batch_samples, cdr_run_id
+from vrbi_ros.io.messages import cdr_run_id
 from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
                             wait_all_acked)
-from vrbi_ros.nodes.qos import (DEFAULT_WINDOW, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
-                                STREAMS, TOPICS, keep_all)
+from vrbi_ros.nodes.qos import (DEFAULT_WINDOW, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES,
+                                SINK_REPORT, STREAMS, TOPICS, keep_all)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
 
 __all__ = ["McapRecorder", "RunEndWatch", "default_bag_path", "keep_all", "main"]
@@ -265,19 +265,12 @@ class McapRecorder(Node):
     def _take_batch(self, topic: str, data: bytes, log_time: int) -> None:
         """A stream's batch: each sample its own record (the sample type's schema), all with the
         batch's receive time; counted per sample."""
-        try:
-            samples = batch_samples(deserialize_message(data, self._decoders[topic]))
-        except BatchError as exc:                # not written: the account's shortfall says what is missing
-            self.get_logger().error(f"not recorded: {topic}: {exc}")
-            return
-        for m in samples:
-            if self.delay_s:
-                time.sleep(self.delay_s)
-            self.account.on_received(topic)
+        def write(m) -> bool:
             self.writer.write(topic, serialize_message(m), log_time_ns=log_time)
-            self.account.on_written(topic)
-        self.watch.on_message(topic, len(samples))
-        self.account.progress()
+            return True
+
+        self.account.take_batch(topic, deserialize_message(data, self._decoders[topic]), write, watch=self.watch,
+                                log=lambda why: self.get_logger().error(f"not recorded: {why}"), delay_s=self.delay_s)
 
     def _tick(self) -> None:
         if not self.done:

@@ -38,12 +38,11 @@ from pathlib import Path
 
 from rclpy.node import Node
 
-from vrbi_ros.io.messages import BatchError, batch_samples
 from vrbi_ros.io.rerun_views import DEFAULT_MAGNIFICATION, RerunViews, SceneGeometry
 from vrbi_ros.nodes import (RunFilter, create_drained_subscription, declare, declare_run_id, run_node,
                             wait_all_acked)
-from vrbi_ros.nodes.qos import (DEFAULT_WINDOW, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES, SINK_REPORT,
-                                STREAMS, TOPICS, keep_all, topic_types)
+from vrbi_ros.nodes.qos import (DEFAULT_WINDOW, DERAILMENT_STATUS, DIAGNOSTICS, END_OF_STREAM, RUN_END, SAMPLE_TYPES,
+                                SINK_REPORT, STREAMS, TOPICS, keep_all, topic_types)
 from vrbi_ros.nodes.sink import COMPLETE, INCOMPLETE, RunEndWatch, SinkAccount
 
 __all__ = ["RerunLogger", "main"]
@@ -115,25 +114,11 @@ class RerunLogger(Node):
         if not self.runs.accept(topic, msg.run_id):
             return
         if topic in STREAMS:
-            self._on_batch(topic, type_name, msg)
+            self.account.take_batch(topic, msg, lambda m: self.views.log_message(type_name, m), watch=self.watch,
+                                    log=lambda why: self.get_logger().error(f"not logged: {why}"), delay_s=self.delay_s)
         else:
             self._on_other(topic, type_name, msg)
         self._maybe_finish()
-
-    def _on_batch(self, topic: str, type_name: str, batch) -> None:
-        try:
-            samples = batch_samples(batch)
-        except BatchError as exc:                # not logged: the account's shortfall says what is missing
-            self.get_logger().error(f"not logged: {topic}: {exc}")
-            return
-        for m in samples:
-            if self.delay_s:
-                time.sleep(self.delay_s)
-            self.account.on_received(topic)
-            if self.views.log_message(type_name, m):
-                self.account.on_written(topic, m.time_s)
-        self.watch.on_message(topic, len(samples))
-        self.account.progress()
 
     def _on_other(self, topic: str, type_name: str, msg) -> None:
         if self.delay_s:

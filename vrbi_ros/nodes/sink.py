@@ -178,6 +178,28 @@ class SinkAccount:
             if time_s is not None:
                 self.time_s = max(self.time_s, float(time_s))
 
+    def take_batch(self, topic: str, batch, write, *, watch: RunEndWatch, log, delay_s: float = 0.0) -> None:
+        """A stream's batch into the sink: its samples checked
+        (:func:`~vrbi_ros.io.messages.batch_samples`), each received, handed to ``write`` (True:
+        written) and counted, the batch noted by ``watch``, the progress reported.  A batch that
+        breaks its invariants goes to ``log`` and is not taken: the shortfall says what is missing.
+        ``delay_s`` [s] per sample: a slow sink on purpose (tests)."""
+        from vrbi_ros.io.messages import BatchError, batch_samples
+
+        try:
+            samples = batch_samples(batch)
+        except BatchError as exc:
+            log(f"{topic}: {exc}")
+            return
+        for m in samples:
+            if delay_s:
+                time.sleep(delay_s)
+            self.on_received(topic)
+            if write(m):
+                self.on_written(topic, m.time_s)
+        watch.on_message(topic, len(samples))
+        self.progress()
+
     def on_end_of_stream(self, stream: str, total_count: int) -> None:
         if stream in self.expected:
             self.expected[stream] = int(total_count)

@@ -37,12 +37,9 @@ class BatchPublisher:
     samples collected since the last flush as batches of at most ``limit`` samples."""
 
     def __init__(self, node, topic: str, qos=STREAM_QOS, *, limit: int = BATCH_LIMIT):
-        self.topic = topic
         self.limit = max(1, int(limit))
         self.publisher = node.create_publisher(topic_types()[topic], topic, qos)
         self._pending: list = []
-        self.messages = 0                        # batches sent
-        self.samples = 0                         # samples sent
 
     def publish(self, sample) -> None:
         """Add ``sample`` (the stream's sample type, next seq) to the next batch."""
@@ -56,12 +53,6 @@ class BatchPublisher:
             return
         pending, self._pending = self._pending, []
         self.publisher.publish(batch_msg(pending))
-        self.messages += 1
-        self.samples += len(pending)
-
-    @property
-    def pending(self) -> int:
-        return len(self._pending)
 
     def wait_for_all_acked(self, timeout):
         return self.publisher.wait_for_all_acked(timeout)
