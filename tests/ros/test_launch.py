@@ -20,6 +20,7 @@ LOCALHOST discovery; bags and recordings go to the test's tmp_path.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -198,6 +199,12 @@ def test_multi_process_run_matches_the_batch_run(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)
     assert summary["mode"] == "multi-process" and summary["rate"] == "max-speed"
+    allowed, placed = os.sched_getaffinity(0), summary["cpu_affinity"]     # --cpu-affinity auto (default)
+    if len(allowed) >= 2:
+        assert len(placed["solver"]) == 1 and set(placed["solver"]) | set(placed["others"]) == allowed
+        assert not set(placed["solver"]) & set(placed["others"])
+    else:
+        assert placed is None
     batch = batch_summary("moving_train", cars=1, duration_s=0.5)
     check_against_batch(summary, batch)
     assert all(summary["nodes"][n] == "exit status 0" for n in CORE_NODES), summary["nodes"]
@@ -271,7 +278,7 @@ def test_single_process_run_matches_the_batch_run(tmp_path):
                    "--bag", bag, "--rrd", rrd], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)
-    assert summary["mode"] == "single-process"
+    assert summary["mode"] == "single-process" and summary["cpu_affinity"] is None
     check_against_batch(summary, batch_summary("resting_car", duration_s=0.5))
     assert all(summary["nodes"][n] == "ok" for n in CORE_NODES), summary["nodes"]
     check_outputs(summary, bag, rrd)
@@ -615,3 +622,51 @@ def test_sinks_run_at_a_lower_priority():
                          timeout=60)
     assert got.returncode == 0, got.stderr
     assert list(map(int, got.stdout.split())) == [min(19, os.nice(0) + SINK_NICENESS)] * 2
+
+
+AFFINITY_PROBE = ("import json, os, threading; out = []; t = threading.Thread(target=lambda: out.append(sorted("
+                  "os.sched_getaffinity(0)))); t.start(); t.join(); print(json.dumps([sorted(os.sched_getaffinity(0)), out[0]]))")
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs two CPUs or more")
+def test_the_solver_gets_a_cpu_of_its_own():
+    """--cpu-affinity auto: the solver's process (and a thread it starts) on one CPU, every other
+    node on the rest of the CPUs allowed, the two disjoint and together all of them; off: none."""
+    from vrbi_ros.cli.launch import CpuPlacement, _die_with_parent, _placed_child, _sink_child
+
+    allowed = os.sched_getaffinity(0)
+    placement = CpuPlacement.choose("auto")
+    assert placement.solver in allowed and placement.others == allowed - {placement.solver}
+    assert placement.describe() == {"solver": [placement.solver], "others": sorted(allowed - {placement.solver})}
+    for node, then in (("vrbi_solver", _die_with_parent), ("derailment_monitor", _die_with_parent),
+                       ("mcap_recorder", _sink_child)):
+        cpus = placement.cpus_of(node)
+        got = subprocess.run([sys.executable, "-c", AFFINITY_PROBE], preexec_fn=functools.partial(_placed_child, cpus, then),
+                             capture_output=True, text=True, timeout=60)
+        assert got.returncode == 0, got.stderr
+        assert json.loads(got.stdout) == [sorted(cpus)] * 2, (node, got.stdout)
+    assert CpuPlacement.choose("off") is None
+    # a process allowed one CPU only: nothing to place
+    one = ("from vrbi_ros.cli.launch import CpuPlacement; print(CpuPlacement.choose('auto'))")
+    got = subprocess.run([sys.executable, "-c", one], capture_output=True, text=True, timeout=60,
+                         preexec_fn=lambda: os.sched_setaffinity(0, {min(allowed)}))
+    assert got.returncode == 0 and got.stdout.strip() == "None", got.stderr
+
+
+def test_the_solver_takes_the_least_busy_cpu():
+    """_least_busy: the CPU whose idle time grew most over the sample; ties go to the
+    highest-numbered; an unreadable /proc/stat falls back to the last CPU."""
+    from vrbi_ros.cli.launch import _least_busy
+
+    def reader(*snapshots):
+        it = iter(snapshots)
+        return lambda: next(it)
+
+    assert _least_busy([0, 1, 2], 0.0, reader({0: 100, 1: 100, 2: 100}, {0: 190, 1: 120, 2: 150})) == 0
+    assert _least_busy([0, 1], 0.0, reader({0: 5, 1: 7}, {0: 15, 1: 17})) == 1
+    assert _least_busy([1, 3], 0.0, reader({0: 0, 1: 0, 3: 0}, {0: 99, 1: 40, 3: 10})) == 1   # only those allowed
+
+    def broken():
+        raise OSError("no /proc/stat")
+    assert _least_busy([0, 1, 2], 0.0, broken) == 2

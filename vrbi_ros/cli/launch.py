@@ -5,7 +5,7 @@
                 [--speed ...] [--cars ...] [--duration ...] [--approach MODEL] [--apparent-velocity M_S]
                 [--approach-factor F] [--approach-delay S] [--approach-record R]
                 [--corners F1,F2,F3,F4] [--baseline-order N] [--vehicle PRESET|YAML] [--limit NAME=VALUE ...]
-                [--param NODE:NAME=VALUE ...]
+                [--cpu-affinity auto|off] [--param NODE:NAME=VALUE ...]
 
 The ground motion by zone (``--approach`` ...) and the record processing options are those of
 ``vrbi simulate`` and give the same physics: the nodes get the resolved excitation as the
@@ -72,7 +72,9 @@ busy processes with default OpenBLAS pools oversubscribe the cores.  They publis
 default synchronous mode (:mod:`vrbi_ros.nodes.qos`, "Publishing", says why; set
 ``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` to try the other), read the middleware profile
 of :func:`vrbi_ros.nodes.qos.use_fastdds_profiles`, and the sinks run at a lower priority
-(:data:`SINK_NICENESS`).
+(:data:`SINK_NICENESS`).  With two or more CPUs the solver runs on one of its own and the other
+nodes and the launcher share the rest (``--cpu-affinity auto``, the default; :class:`CpuPlacement`
+says why, the summary's ``cpu_affinity`` where; ``off`` leaves it to the scheduler).
 
 ``--param NODE:NAME=VALUE`` sets one node's parameter (repeatable; VALUE is YAML), e.g.
 ``rerun_logger:delay_per_message_s=0.01`` (a slow sink, for tests).
@@ -84,6 +86,7 @@ otherwise the launcher warns and runs without them (bag / rrd then null in the s
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import importlib.util
 import json
@@ -170,6 +173,9 @@ def add_parser(sub) -> None:
     p.add_argument("--batch", type=int, default=16, metavar="N",
                    help="samples per stream message at most: the samples released at one moment go together "
                         "(at --rate 1 one; default 16)")
+    p.add_argument("--cpu-affinity", choices=("auto", "off"), default="auto",
+                   help="auto (default): with two or more CPUs the solver runs on one of its own (the least busy "
+                        "at the start) and the other nodes share the rest; off: the scheduler places every node")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
                    help="abort if the run has not ended after S seconds of wall time (0: never)")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
@@ -229,6 +235,7 @@ class Plan:
     warnings: list = field(default_factory=list)
     node_params: dict = field(default_factory=dict)   # node -> {name: value} (--param)
     domain: int = 0
+    cpu_affinity: dict | None = None     # multi-process: {"solver": [cpu], "others": [cpus]} (CpuPlacement)
 
     @property
     def sinks(self) -> list[str]:
@@ -630,6 +637,8 @@ class _MultiProcess:
         self.observer = None
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
+        self.placement = CpuPlacement.choose(getattr(args, "cpu_affinity", "auto"))
+        plan.cpu_affinity = self.placement.describe() if self.placement is not None else None
 
     def execute(self) -> Outcome:
         import rclpy
@@ -641,6 +650,7 @@ class _MultiProcess:
         folder = Path(tempfile.mkdtemp(prefix=f"vrbi_launch_{self.plan.run_name}_"))
         params = _write_params(self.plan, folder)
         qos.use_fastdds_profiles()               # the launcher's node, and the nodes it starts
+        own_cpus = self.placement.enter() if self.placement is not None else None   # before the DDS threads
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         outcome = Outcome()
         executor = None
@@ -671,6 +681,8 @@ class _MultiProcess:
             if self.observer is not None:
                 self.observer.destroy_node()
             rclpy.try_shutdown()
+            if own_cpus is not None:
+                self.placement.leave(own_cpus)
         if busy is not None:
             _remove_tree(folder)
             raise busy
@@ -688,10 +700,12 @@ class _MultiProcess:
         for var in BLAS_THREAD_VARIABLES:
             env.setdefault(var, "1")
         cmd = [sys.executable, "-m", spec.module, "--ros-args", "--params-file", str(params)]
+        child = _sink_child if spec.optional else _die_with_parent
+        if self.placement is not None:
+            child = functools.partial(_placed_child, self.placement.cpus_of(spec.name), child)
         self.procs[spec.name] = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stdout=out,
                                                  stderr=subprocess.STDOUT if out else None,
-                                                 start_new_session=True,
-                                                 preexec_fn=_sink_child if spec.optional else _die_with_parent)
+                                                 start_new_session=True, preexec_fn=child)
         if out is not None:
             out.close()
 
@@ -1084,6 +1098,7 @@ def _summary(plan: Plan, observer, outcome: Outcome, wall: float) -> dict:
         # what the graph's RunInfo said (the solver refuses a RunInfo that differs from its scenario)
         "run_info_excitation": run_info_excitation(info) if info is not None else None,
         "mode": plan.mode, "rate": plan.rate if plan.rate > 0 else "max-speed",
+        "cpu_affinity": plan.cpu_affinity,
         "ros_domain_id": plan.domain,
         "status": outcome.status,
         "ok": outcome.exit_code == 0, "error": outcome.error or None,
@@ -1280,6 +1295,91 @@ def _sink_child() -> None:
     except OSError:                              # pragma: no cover - not allowed: same priority
         pass
 
+
+
+class CpuPlacement:
+    """Where the node processes run (``--cpu-affinity auto``): the solver on one CPU of its own,
+    every other node and the launcher on the rest of the CPUs this process may use.
+
+    Why: the solver is the graph's critical path (every other node waits for its samples), and
+    its step works on a few MB of factors and inverse blocks that stay in its core's cache only
+    while nothing else runs there.  Left to the scheduler, the other nodes' short callbacks land
+    on the solver's core too, preempt it and evict its cache: in the graph its engine step took
+    about 1.0-1.1 ms against 0.85 ms alone, and the stream ran slower
+    (docs/benchmarks.md, 2026-12-16 night).  The solver's CPU is the least busy one at the start
+    (by /proc/stat over :data:`SAMPLE_S`), so two runs started one after the other, or a run beside
+    another job, do not pile onto one CPU.  With fewer than two CPUs allowed (or where the
+    platform has no affinity) nothing is placed.
+    """
+
+    SAMPLE_S = 0.1   # [s] how long the CPUs' idle time is sampled to pick the solver's
+
+    def __init__(self, solver: int, others: frozenset):
+        self.solver, self.others = solver, others
+
+    @classmethod
+    def choose(cls, mode: str) -> "CpuPlacement | None":
+        if mode == "off" or not hasattr(os, "sched_getaffinity"):
+            return None
+        allowed = sorted(os.sched_getaffinity(0))
+        if len(allowed) < 2:
+            return None
+        solver = _least_busy(allowed, cls.SAMPLE_S)
+        return cls(solver, frozenset(allowed) - {solver})
+
+    def cpus_of(self, node: str) -> frozenset:
+        return frozenset({self.solver}) if node == "vrbi_solver" else self.others
+
+    def describe(self) -> dict:
+        return {"solver": [self.solver], "others": sorted(self.others)}
+
+    def enter(self) -> set | None:
+        """The launcher's own thread (and the threads it starts from now on) onto the others'
+        CPUs; returns the affinity to restore (None if it could not be set)."""
+        try:
+            before = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, self.others)
+            return before
+        except OSError:
+            return None
+
+    def leave(self, before: set) -> None:
+        try:
+            os.sched_setaffinity(0, before)
+        except OSError:
+            pass
+
+
+def _idle_ticks() -> dict[int, int]:
+    """Idle + iowait time [clock ticks] of every CPU so far (/proc/stat)."""
+    out = {}
+    with open("/proc/stat") as fh:
+        for line in fh:
+            name, *fields = line.split()
+            if name.startswith("cpu") and name[3:].isdigit():
+                out[int(name[3:])] = int(fields[3]) + int(fields[4])
+    return out
+
+
+def _least_busy(cpus: list[int], sample_s: float, read=_idle_ticks) -> int:
+    """The CPU of ``cpus`` with the most idle time over ``sample_s`` [s] (ties: the
+    highest-numbered, CPU 0 often serving more interrupts), or the last one if ``read`` fails."""
+    try:
+        first = read()
+        time.sleep(sample_s)
+        last = read()
+        return max(cpus, key=lambda c: (last.get(c, 0) - first.get(c, 0), c))
+    except (OSError, ValueError, IndexError):
+        return cpus[-1]
+
+
+def _placed_child(cpus: frozenset, then) -> None:
+    """In the child before exec: onto ``cpus`` (every thread it starts inherits them), then ``then``."""
+    try:
+        os.sched_setaffinity(0, cpus)
+    except OSError:                              # pragma: no cover - a CPU went away: the scheduler's
+        pass
+    then()
 
 
 def _signal(proc: subprocess.Popen, sig: int) -> None:

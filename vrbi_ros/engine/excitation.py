@@ -55,9 +55,7 @@ from scipy import fft
 
 from .config import param
 from .motion import GroundMotion
-
-#: the ground zones, left to right, in the order of the zoned inputs of the track-bridge system
-ZONES = ("left_roadbed", "left_bearing", "right_bearing", "right_roadbed")
+from .results import ZONES
 #: the named excitation models
 MODELS = ("uniform", "fixed-approaches", "wave-passage", "zones")
 

@@ -63,9 +63,8 @@ from vrbi_msgs.msg import (BridgeState, BridgeStateBatch, ContactForces, Contact
 
 from vrbi_ros.engine import numbering
 from vrbi_ros.engine.criteria import CRITERIA, CriteriaConfig, first_tripped
-from vrbi_ros.engine.excitation import ZONES
 from vrbi_ros.engine.frames import engine_to_rep103, rep103_to_engine
-from vrbi_ros.engine.studies.simulate import BridgeSample
+from vrbi_ros.engine.results import ZONES, BridgeSample
 
 __all__ = [
     "time_to_stamp", "stamp_to_time", "vector3_from_engine", "vector3_to_engine",
@@ -133,7 +132,7 @@ def ground_motion_to_msg(seq: int, time_s: float, acc, vel, disp, zones=None, *,
     ``acc`` [m/s^2], ``vel`` [m/s], ``disp`` [m], each (3,) engine frame: the scenario record's
     motion (``Simulation.ground_sample``).  ``zones``: None (uniform: every zone moves with it,
     the zone arrays stay empty) or (acc, vel, disp) each (4, 3), one row per zone of
-    :data:`vrbi_ros.engine.excitation.ZONES` (``Simulation.zone_sample``).  ``run_id``: the run's.
+    :data:`vrbi_ros.engine.results.ZONES` (``Simulation.zone_sample``).  ``run_id``: the run's.
     """
     msg = GroundMotion(run_id=str(run_id), seq=int(seq), stamp=time_to_stamp(time_s), time_s=float(time_s),
                        acceleration=vector3_from_engine(acc), velocity=vector3_from_engine(vel),

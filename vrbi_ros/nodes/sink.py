@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 
+from vrbi_ros.io.messages import BatchError, batch_samples, sink_report_from_msg, sink_report_msg
 from vrbi_ros.nodes.qos import DEFAULT_WINDOW, DERAILMENT_STATUS, STREAMS, WHEELSET_SAFETY
 
 __all__ = ["RunEndWatch", "SinkAccount", "COMPLETE", "ABORTED", "INCOMPLETE"]
@@ -184,8 +185,6 @@ class SinkAccount:
         written) and counted, the batch noted by ``watch``, the progress reported.  A batch that
         breaks its invariants goes to ``log`` and is not taken: the shortfall says what is missing.
         ``delay_s`` [s] per sample: a slow sink on purpose (tests)."""
-        from vrbi_ros.io.messages import BatchError, batch_samples
-
         try:
             samples = batch_samples(batch)
         except BatchError as exc:
@@ -227,8 +226,6 @@ class SinkAccount:
     def final(self, outcome: str, reason: str, foreign_messages: int = 0):
         """The final report (published, and returned as a message for the recorder's bag)."""
         msg = self._message(final=True, outcome=outcome, reason=reason, foreign_messages=foreign_messages)
-        from vrbi_ros.io.messages import sink_report_from_msg
-
         self.final_report = sink_report_from_msg(msg)
         self._publish(msg)
         return msg
@@ -240,8 +237,6 @@ class SinkAccount:
         return "; ".join(parts)
 
     def _message(self, **kw):
-        from vrbi_ros.io.messages import sink_report_msg
-
         msg = sink_report_msg(self._run_id_of(), self._seq, self.sink, self.path, time_s=self.time_s,
                               acked_seq=self.acked_seq, streams=self.accounts(), **kw)
         self._seq += 1
