@@ -199,12 +199,10 @@ def test_multi_process_run_matches_the_batch_run(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads(proc.stdout)
     assert summary["mode"] == "multi-process" and summary["rate"] == "max-speed"
-    allowed, placed = os.sched_getaffinity(0), summary["cpu_affinity"]     # --cpu-affinity auto (default)
-    if len(allowed) >= 2:
+    allowed, placed = os.sched_getaffinity(0), summary["cpu_affinity"]     # --cpu-affinity auto (default;
+    if placed is not None:                                                 # None beside busy jobs)
         assert len(placed["solver"]) == 1 and set(placed["solver"]) | set(placed["others"]) == allowed
         assert not set(placed["solver"]) & set(placed["others"])
-    else:
-        assert placed is None
     batch = batch_summary("moving_train", cars=1, duration_s=0.5)
     check_against_batch(summary, batch)
     assert all(summary["nodes"][n] == "exit status 0" for n in CORE_NODES), summary["nodes"]
@@ -630,11 +628,15 @@ AFFINITY_PROBE = ("import json, os, threading; out = []; t = threading.Thread(ta
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
                     reason="needs two CPUs or more")
-def test_the_solver_gets_a_cpu_of_its_own():
+def test_the_solver_gets_a_cpu_of_its_own(monkeypatch):
     """--cpu-affinity auto: the solver's process (and a thread it starts) on one CPU, every other
-    node on the rest of the CPUs allowed, the two disjoint and together all of them; off: none."""
+    node on the rest of the CPUs allowed, the two disjoint and together all of them; off: none.
+    (The CPUs' load is the test's: the least busy is taken as idle, whatever runs beside.)"""
+    import vrbi_ros.cli.launch as launch_mod
     from vrbi_ros.cli.launch import CpuPlacement, _die_with_parent, _placed_child, _sink_child
 
+    least_busy = launch_mod._least_busy
+    monkeypatch.setattr(launch_mod, "_least_busy", lambda cpus, s: (least_busy(cpus, s)[0], 1.0))
     allowed = os.sched_getaffinity(0)
     placement = CpuPlacement.choose("auto")
     assert placement.solver in allowed and placement.others == allowed - {placement.solver}
@@ -655,18 +657,38 @@ def test_the_solver_gets_a_cpu_of_its_own():
 
 
 def test_the_solver_takes_the_least_busy_cpu():
-    """_least_busy: the CPU whose idle time grew most over the sample; ties go to the
-    highest-numbered; an unreadable /proc/stat falls back to the last CPU."""
+    """_least_busy: the CPU whose idle time grew most over the sample, and the fraction of the
+    sample it was idle; ties go to the highest-numbered; an unreadable /proc/stat falls back to
+    the last CPU."""
     from vrbi_ros.cli.launch import _least_busy
+
+    tick = os.sysconf("SC_CLK_TCK")
 
     def reader(*snapshots):
         it = iter(snapshots)
         return lambda: next(it)
 
-    assert _least_busy([0, 1, 2], 0.0, reader({0: 100, 1: 100, 2: 100}, {0: 190, 1: 120, 2: 150})) == 0
-    assert _least_busy([0, 1], 0.0, reader({0: 5, 1: 7}, {0: 15, 1: 17})) == 1
-    assert _least_busy([1, 3], 0.0, reader({0: 0, 1: 0, 3: 0}, {0: 99, 1: 40, 3: 10})) == 1   # only those allowed
+    cpu, idle = _least_busy([0, 1, 2], 0.0, reader({0: 100, 1: 100, 2: 100}, {0: 190, 1: 120, 2: 150}))
+    assert cpu == 0 and idle == 1.0                          # 90 ticks in (next to) no time: capped at 1
+    assert _least_busy([0, 1], 0.0, reader({0: 5, 1: 7}, {0: 15, 1: 17}))[0] == 1
+    assert _least_busy([1, 3], 0.0, reader({0: 0, 1: 0, 3: 0}, {0: 99, 1: 40, 3: 10}))[0] == 1   # only those allowed
+    # half a second sampled, the best CPU idle for a tenth of it
+    cpu, idle = _least_busy([0, 1], 0.5, reader({0: 0, 1: 0}, {0: 0, 1: round(0.05 * tick)}))
+    assert cpu == 1 and 0.05 < idle < 0.11
 
     def broken():
         raise OSError("no /proc/stat")
-    assert _least_busy([0, 1, 2], 0.0, broken) == 2
+    assert _least_busy([0, 1, 2], 0.0, broken) == (2, 1.0)
+
+
+def test_no_cpu_is_pinned_when_none_is_idle(monkeypatch):
+    """--cpu-affinity auto beside busy jobs: when even the least busy CPU was idle less than
+    IDLE_FRACTION of the sample, the scheduler keeps the placement (choose gives None)."""
+    import vrbi_ros.cli.launch as launch_mod
+
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs two CPUs or more")
+    monkeypatch.setattr(launch_mod, "_least_busy", lambda cpus, s: (cpus[-1], launch_mod.CpuPlacement.IDLE_FRACTION / 2))
+    assert launch_mod.CpuPlacement.choose("auto") is None
+    monkeypatch.setattr(launch_mod, "_least_busy", lambda cpus, s: (cpus[0], 1.0))
+    assert launch_mod.CpuPlacement.choose("auto").solver == sorted(os.sched_getaffinity(0))[0]

@@ -1307,12 +1307,15 @@ class CpuPlacement:
     on the solver's core too, preempt it and evict its cache: in the graph its engine step took
     about 1.0-1.1 ms against 0.85 ms alone, and the stream ran slower
     (docs/benchmarks.md, 2026-12-16 night).  The solver's CPU is the least busy one at the start
-    (by /proc/stat over :data:`SAMPLE_S`), so two runs started one after the other, or a run beside
-    another job, do not pile onto one CPU.  With fewer than two CPUs allowed (or where the
-    platform has no affinity) nothing is placed.
+    (by /proc/stat over :data:`SAMPLE_S`), and only if it was idle at least :data:`IDLE_FRACTION`
+    of that time: beside another busy job (a ``vrbi map`` on every core) a pinned solver could not
+    move away from it, and alternated runs there gave no gain (2.70x against 2.86x), so the
+    scheduler keeps the placement then.  With fewer than two CPUs allowed (or where the platform
+    has no affinity) nothing is placed.
     """
 
-    SAMPLE_S = 0.1   # [s] how long the CPUs' idle time is sampled to pick the solver's
+    SAMPLE_S = 0.2         # [s] how long the CPUs' idle time is sampled to pick the solver's
+    IDLE_FRACTION = 0.5    # [-] the solver's CPU must have been idle this much of SAMPLE_S
 
     def __init__(self, solver: int, others: frozenset):
         self.solver, self.others = solver, others
@@ -1324,7 +1327,9 @@ class CpuPlacement:
         allowed = sorted(os.sched_getaffinity(0))
         if len(allowed) < 2:
             return None
-        solver = _least_busy(allowed, cls.SAMPLE_S)
+        solver, idle = _least_busy(allowed, cls.SAMPLE_S)
+        if idle < cls.IDLE_FRACTION:
+            return None                          # no CPU to spare: the scheduler's placement
         return cls(solver, frozenset(allowed) - {solver})
 
     def cpus_of(self, node: str) -> frozenset:
@@ -1361,16 +1366,21 @@ def _idle_ticks() -> dict[int, int]:
     return out
 
 
-def _least_busy(cpus: list[int], sample_s: float, read=_idle_ticks) -> int:
+def _least_busy(cpus: list[int], sample_s: float, read=_idle_ticks) -> tuple[int, float]:
     """The CPU of ``cpus`` with the most idle time over ``sample_s`` [s] (ties: the
-    highest-numbered, CPU 0 often serving more interrupts), or the last one if ``read`` fails."""
+    highest-numbered, CPU 0 often serving more interrupts) and the fraction of that time it was
+    idle [-]; (the last CPU, 1.0) if ``read`` fails."""
     try:
         first = read()
+        t0 = time.monotonic()
         time.sleep(sample_s)
         last = read()
-        return max(cpus, key=lambda c: (last.get(c, 0) - first.get(c, 0), c))
+        elapsed = time.monotonic() - t0
+        best = max(cpus, key=lambda c: (last.get(c, 0) - first.get(c, 0), c))
+        ticks = (last.get(best, 0) - first.get(best, 0)) / os.sysconf("SC_CLK_TCK")
+        return best, min(1.0, ticks / elapsed) if elapsed > 0 else 1.0
     except (OSError, ValueError, IndexError):
-        return cpus[-1]
+        return cpus[-1], 1.0
 
 
 def _placed_child(cpus: frozenset, then) -> None:
