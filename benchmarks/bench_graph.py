@@ -124,6 +124,7 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=0.0, help="run length [s] (0 = the whole scenario)")
     p.add_argument("--window", type=int, help="vrbi launch --window N (default: the launcher's)")
     p.add_argument("--batch", type=int, help="vrbi launch --batch N (default: the launcher's)")
+    p.add_argument("--cpu-affinity", choices=("auto", "off"), help="vrbi launch --cpu-affinity (default: the launcher's)")
     p.add_argument("--latency-csv", metavar="FILE", help="write seq, latency to WheelsetSafety and to ContactForces [s] of the rate-1 run to FILE")
     args = p.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 199)))
@@ -131,6 +132,7 @@ def main() -> None:
     common = ["--cars", str(args.cars)] + (["--duration", str(args.duration)] if args.duration else [])
     common += ["--window", str(args.window)] if args.window is not None else []
     common += ["--batch", str(args.batch)] if args.batch is not None else []
+    common += ["--cpu-affinity", args.cpu_affinity] if args.cpu_affinity is not None else []
     fast = observe_run(["--max-speed", *common])
     fast["realtime_factor"] = fast["simulated_time_s"] / fast["streaming_s"]
     fast["stepping_factor"] = fast["simulated_time_s"] / fast["stepping_s"]

@@ -629,8 +629,9 @@ AFFINITY_PROBE = ("import json, os, threading; out = []; t = threading.Thread(ta
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
                     reason="needs two CPUs or more")
 def test_the_solver_gets_a_cpu_of_its_own(monkeypatch):
-    """--cpu-affinity auto: the solver's process (and a thread it starts) on one CPU, every other
-    node on the rest of the CPUs allowed, the two disjoint and together all of them; off: none.
+    """--cpu-affinity auto at --max-speed: the solver's process (and a thread it starts) on one CPU,
+    every other node on the rest of the CPUs allowed, the two disjoint and together all of them;
+    off, or a paced run: none.
     (The CPUs' load is the test's: the least busy is taken as idle, whatever runs beside.)"""
     import vrbi_ros.cli.launch as launch_mod
     from vrbi_ros.cli.launch import CpuPlacement, _die_with_parent, _placed_child, _sink_child
@@ -649,6 +650,7 @@ def test_the_solver_gets_a_cpu_of_its_own(monkeypatch):
         assert got.returncode == 0, got.stderr
         assert json.loads(got.stdout) == [sorted(cpus)] * 2, (node, got.stdout)
     assert CpuPlacement.choose("off") is None
+    assert CpuPlacement.choose("auto", 1.0) is None          # a paced run: the scheduler's placement
     # a process allowed one CPU only: nothing to place
     one = ("from vrbi_ros.cli.launch import CpuPlacement; print(CpuPlacement.choose('auto'))")
     got = subprocess.run([sys.executable, "-c", one], capture_output=True, text=True, timeout=60,

@@ -73,8 +73,8 @@ default synchronous mode (:mod:`vrbi_ros.nodes.qos`, "Publishing", says why; set
 ``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` to try the other), read the middleware profile
 of :func:`vrbi_ros.nodes.qos.use_fastdds_profiles`, and the sinks run at a lower priority
 (:data:`SINK_NICENESS`).  With two or more CPUs the solver runs on one of its own and the other
-nodes and the launcher share the rest (``--cpu-affinity auto``, the default; :class:`CpuPlacement`
-says why, the summary's ``cpu_affinity`` where; ``off`` leaves it to the scheduler).
+nodes and the launcher share the rest (``--cpu-affinity auto``, the default, at ``--max-speed``; :class:`CpuPlacement`
+says why and when, the summary's ``cpu_affinity`` where; ``off`` leaves it to the scheduler).
 
 ``--param NODE:NAME=VALUE`` sets one node's parameter (repeatable; VALUE is YAML), e.g.
 ``rerun_logger:delay_per_message_s=0.01`` (a slow sink, for tests).
@@ -174,8 +174,8 @@ def add_parser(sub) -> None:
                    help="samples per stream message at most: the samples released at one moment go together "
                         "(at --rate 1 one; default 16)")
     p.add_argument("--cpu-affinity", choices=("auto", "off"), default="auto",
-                   help="auto (default): with two or more CPUs the solver runs on one of its own (the least busy "
-                        "at the start) and the other nodes share the rest; off: the scheduler places every node")
+                   help="auto (default): at --max-speed with two or more CPUs, one of them idle, the solver runs "
+                        "on one of its own and the other nodes share the rest; off: the scheduler places every node")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
                    help="abort if the run has not ended after S seconds of wall time (0: never)")
     p.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE",
@@ -637,7 +637,7 @@ class _MultiProcess:
         self.observer = None
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs: dict[str, Path] = {}
-        self.placement = CpuPlacement.choose(getattr(args, "cpu_affinity", "auto"))
+        self.placement = CpuPlacement.choose(getattr(args, "cpu_affinity", "auto"), plan.rate)
         plan.cpu_affinity = self.placement.describe() if self.placement is not None else None
 
     def execute(self) -> Outcome:
@@ -1310,8 +1310,11 @@ class CpuPlacement:
     (by /proc/stat over :data:`SAMPLE_S`), and only if it was idle at least :data:`IDLE_FRACTION`
     of that time: beside another busy job (a ``vrbi map`` on every core) a pinned solver could not
     move away from it, and alternated runs there gave no gain (2.70x against 2.86x), so the
-    scheduler keeps the placement then.  With fewer than two CPUs allowed (or where the platform
-    has no affinity) nothing is placed.
+    scheduler keeps the placement then.  Only at ``--max-speed``: a paced run (``--rate``) leaves
+    the solver idle most of the time, and confining the five other processes to the remaining CPU
+    then only crowds them (rate 1, alternated: p50 4.9-6.5 ms placed against 3.8-4.1 ms not,
+    and no better tail; pinning the solver alone, the others free, was worse still).  With fewer
+    than two CPUs allowed (or where the platform has no affinity) nothing is placed.
     """
 
     SAMPLE_S = 0.2         # [s] how long the CPUs' idle time is sampled to pick the solver's
@@ -1321,8 +1324,9 @@ class CpuPlacement:
         self.solver, self.others = solver, others
 
     @classmethod
-    def choose(cls, mode: str) -> "CpuPlacement | None":
-        if mode == "off" or not hasattr(os, "sched_getaffinity"):
+    def choose(cls, mode: str, rate: float = 0.0) -> "CpuPlacement | None":
+        """The placement for ``--cpu-affinity mode`` of a run at ``rate`` (0: ``--max-speed``), or None."""
+        if mode == "off" or rate > 0 or not hasattr(os, "sched_getaffinity"):
             return None
         allowed = sorted(os.sched_getaffinity(0))
         if len(allowed) < 2:
