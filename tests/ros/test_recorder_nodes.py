@@ -377,10 +377,11 @@ def test_recorder_sigint_finishes_the_bag(tmp_path):
 
 
 def test_run_end_watch_rule():
-    """Done only after the EndOfStream of /vrbi/wheelset_safety, every stream's total_count, the
-    final status (current_time_s >= the end) and settle_s of silence; with something missing,
-    only after grace_period_s without any message (a stream still delivering is waited for);
-    after an aborted run's RunEnd, after settle_s of silence.  The outcome says which."""
+    """Done only after the EndOfStream of /vrbi/wheelset_safety and of every other stream, every
+    stream's total_count, the final status (current_time_s >= the end) and settle_s of silence;
+    with something missing, only after grace_period_s without any message (a stream still
+    delivering is waited for); after an aborted run's RunEnd, after settle_s of silence.  The
+    outcome says which."""
     from vrbi_ros.nodes.mcap_recorder import RunEndWatch
     watch = RunEndWatch(grace_period_s=0.6, settle_s=0.1)
     for _ in range(3):
@@ -391,6 +392,10 @@ def test_run_end_watch_rule():
     assert not watch.ended and not watch.done()
     watch.on_end_of_stream(qos.WHEELSET_SAFETY, 4, 1.0, "completed")
     assert watch.ended
+    assert watch.missing() == [f"EndOfStream of {qos.GROUND_MOTION}", f"EndOfStream of {qos.BRIDGE_STATE}",
+                               f"1 of 4 samples of {qos.CONTACT_FORCES}", f"the final {qos.DERAILMENT_STATUS}"]
+    for stream in (qos.GROUND_MOTION, qos.BRIDGE_STATE):
+        watch.on_end_of_stream(stream, 0, 1.0, "completed")
     assert watch.missing() == [f"1 of 4 samples of {qos.CONTACT_FORCES}", f"the final {qos.DERAILMENT_STATUS}"]
     watch.on_message(qos.CONTACT_FORCES)
     watch.on_status(0.5)                                   # an earlier status is not the final one
@@ -400,7 +405,21 @@ def test_run_end_watch_rule():
     assert watch.missing() == [] and not watch.done()      # complete, but not yet settled
     time.sleep(0.12)
     assert watch.done() and watch.outcome() == ("complete", "completed")
+    # a stream whose writer the sink never matched (neither samples nor EndOfStream): not taken
+    # for empty, the outcome incomplete after the grace period, naming it
+    unmatched = RunEndWatch(grace_period_s=0.2, settle_s=0.05)
+    for stream in (qos.CONTACT_FORCES, qos.BRIDGE_STATE, qos.WHEELSET_SAFETY):
+        unmatched.on_message(stream)
+        unmatched.on_end_of_stream(stream, 1, 1.0, "completed")
+    unmatched.on_status(1.0)
+    time.sleep(0.07)
+    assert not unmatched.done()
+    time.sleep(0.2)
+    assert unmatched.done()
+    assert unmatched.outcome() == ("incomplete", f"missing EndOfStream of {qos.GROUND_MOTION}")
     late = RunEndWatch(grace_period_s=0.3, settle_s=0.05)
+    for stream in (qos.GROUND_MOTION, qos.CONTACT_FORCES, qos.BRIDGE_STATE):
+        late.on_end_of_stream(stream, 0, 2.0, "aborted: x")
     late.on_end_of_stream(qos.WHEELSET_SAFETY, 10, 2.0, "aborted: x")
     assert not late.done()
     for _ in range(4):                                     # still delivering: waited for beyond the grace

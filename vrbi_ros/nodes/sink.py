@@ -36,8 +36,10 @@ class RunEndWatch:
     DerailmentStatus and RunEnd, the decoded fields it needs (:meth:`on_end_of_stream`,
     :meth:`on_status`, :meth:`on_run_end`).  :meth:`done` is True
 
-    * once the EndOfStream of ``final_stream`` has arrived, each stream with an EndOfStream holds
-      ``total_count`` samples, a DerailmentStatus published at (or after) the end of
+    * once the EndOfStream of ``final_stream`` and of every stream of ``streams`` has arrived (a
+      sink that never matched a stream's writer - discovery can lag seconds on a loaded machine,
+      and a sink runs at a lower priority - must not take that stream for empty), each stream
+      holds its ``total_count`` samples, a DerailmentStatus published at (or after) the end of
       ``final_stream`` is in, and no message at all has arrived for ``settle_s`` [s] (stragglers
       on unsequenced topics, e.g. the monitor's last ``/diagnostics``);
     * or, with something still missing, once nothing has arrived for ``grace_period_s`` [s] after
@@ -50,8 +52,9 @@ class RunEndWatch:
     """
 
     def __init__(self, grace_period_s: float = 2.0, final_stream: str = WHEELSET_SAFETY,
-                 status_topic: str | None = DERAILMENT_STATUS, settle_s: float = 0.25):
+                 status_topic: str | None = DERAILMENT_STATUS, settle_s: float = 0.25, streams=STREAMS):
         self.grace_period_s = float(grace_period_s)
+        self.streams = tuple(streams)
         self.settle_s = float(settle_s)
         self._last_message = time.monotonic()
         self.final_stream = final_stream
@@ -101,6 +104,9 @@ class RunEndWatch:
         out = []
         if not self.ended:
             out.append(f"EndOfStream of {self.final_stream}")
+        for stream in self.streams:
+            if stream != self.final_stream and stream not in self.totals and (recorded is None or stream in recorded):
+                out.append(f"EndOfStream of {stream}")
         for stream, total in self.totals.items():
             if recorded is not None and stream not in recorded:
                 continue
