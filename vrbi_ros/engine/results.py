@@ -15,7 +15,8 @@ __all__ = ["ZONES", "REGIONS", "BridgeSample", "StepResult"]
 #: (:mod:`vrbi_ros.engine.excitation` gives each its motion)
 ZONES = ("left_roadbed", "left_bearing", "right_bearing", "right_roadbed")
 #: regions of the ballast for the DS-804 check per zone: on the span, within the abutment
-#: transitions (TRANSITION_HALF_WIDTH_M either side), on the roadbed
+#: transitions (:data:`~vrbi_ros.engine.track_bridge.system.TRANSITION_HALF_WIDTH_M` either side),
+#: on the roadbed
 REGIONS = ("span", "transitions", "roadbed")
 
 

@@ -101,19 +101,21 @@ class RunEndWatch:
 
     def missing(self, recorded: set[str] | None = None) -> list[str]:
         """What is still awaited (empty when complete); ``recorded``: the topics received at all."""
+        def wanted(topic: str) -> bool:
+            return recorded is None or topic in recorded
+
         out = []
         if not self.ended:
             out.append(f"EndOfStream of {self.final_stream}")
-        for stream in self.streams:
-            if stream != self.final_stream and stream not in self.totals and (recorded is None or stream in recorded):
-                out.append(f"EndOfStream of {stream}")
+        out += [f"EndOfStream of {s}" for s in self.streams
+                if s != self.final_stream and s not in self.totals and wanted(s)]
         for stream, total in self.totals.items():
-            if recorded is not None and stream not in recorded:
+            if not wanted(stream):
                 continue
             have = self.counts.get(stream, 0)
             if have < total:
                 out.append(f"{total - have} of {total} samples of {stream}")
-        status_awaited = self.status_topic and (recorded is None or self.status_topic in recorded)
+        status_awaited = self.status_topic and wanted(self.status_topic)
         if status_awaited and self.ended and (
                 self._last_status_time_s is None or self._last_status_time_s < self.end_time_s - 1e-9):
             out.append(f"the final {self.status_topic}")

@@ -39,9 +39,9 @@ from ..excitation import ZONES, start_from_rest, support_motion
 from ..frames import ENGINE_FRAME
 from ..integration import kernels
 from ..motion import GroundMotion, ProcessingConfig, process_record
+from ..results import REGIONS, BridgeSample, StepResult
 from ..track_bridge import TrackBridgeSystem
 from ..track_bridge.config import TrackBridgeConfig
-from ..results import REGIONS, BridgeSample, StepResult
 from ..track_bridge.system import TRACK_A
 from ..vehicle import Car, Train, load_vehicle
 from . import setup_cache
