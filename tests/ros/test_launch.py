@@ -417,7 +417,8 @@ def test_a_limit_trips_first_in_the_graph_as_in_the_engine(tmp_path):
     (["--vehicle", "car.yaml"], "--vehicle car.yaml: car.yaml: key 'mass'"),
     (["--batch", "0"], "--batch must be in 1..64 samples, got 0"),
     (["--batch", "65"], "--batch must be in 1..64 samples, got 65"),
-    (["--sink-window", "-1"], "--sink-window must be in 0..4096 samples, got -1")])
+    (["--sink-window", "-1"], "--sink-window must be in 0..4096 samples, got -1"),
+    (["--cpu-affinity", "sometimes"], "argument --cpu-affinity: invalid choice: 'sometimes' (choose from 'auto', 'off')")])
 def test_bad_limit_or_vehicle_fails_before_any_node_starts(tmp_path, option, named):
     (tmp_path / "car.yaml").write_text("name: x\nmass: 3\n")
     t0 = time.monotonic()
