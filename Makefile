@@ -6,20 +6,21 @@ VENV    := .venv
 VPY     := $(VENV)/bin/python
 STAMP   := $(VENV)/.vrbi-installed
 MSGSTAMP:= $(VENV)/.vrbi-msgs-installed
+AOTSTAMP:= $(VENV)/.vrbi-kernels-built
 PIP     := $(VPY) -m pip --disable-pip-version-check -q
 MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml msg_defs/pyproject.toml
 
 .PHONY: test run venv clean prerequisites
 
-test: $(STAMP)
+test: $(AOTSTAMP)
 	$(VPY) -m pytest
 
 # The default scenario through the live node graph at maximum speed (bundled TCU068 at 80 gal
 # lateral, 15 cars at 200 km/h): bag and Rerun recording under bags/, summary and how to open them.
-run: $(STAMP)
+run: $(AOTSTAMP)
 	$(VENV)/bin/vrbi launch moving_train --record tcu068 --pga 80 --max-speed
 
-venv: $(STAMP)
+venv: $(AOTSTAMP)
 
 prerequisites:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found — install Python >= 3.10 (e.g. apt-get install python3 python3-venv)" >&2; exit 1; }
@@ -47,6 +48,14 @@ $(MSGSTAMP): $(VENV)/.vrbi-deps $(MSG_SOURCES)
 
 $(STAMP): $(MSGSTAMP) setup.py package.xml
 	$(PIP) install --no-build-isolation --no-deps -e .
+	@touch $@
+
+# The engine's compiled kernels built ahead of time into the venv (numba.pycc, ~15-30 s), so that no
+# process pays Numba's start-up (vrbi_ros/engine/integration/aot.py); rebuilt when the kernels
+# change.  Should the build fail, the kernels stay Numba-compiled at first use (slower start only).
+$(AOTSTAMP): $(STAMP) vrbi_ros/engine/integration/kernels.py vrbi_ros/engine/integration/aot.py
+	VRBI_KERNELS=jit $(VPY) -c 'from vrbi_ros.engine.integration.aot import main; main()' || \
+	  echo "warning: the kernels were not built ahead of time; Numba compiles them at first use" >&2
 	@touch $@
 
 clean:

@@ -3,7 +3,10 @@
 Prints simulated seconds per wall second (the real-time factor; target >= 20 on one core)
 and the per-step cost split: the coupled step (``CoupledStepper.step``: history, solves,
 moving contacts, interface), contact forces (vehicle state and wheel forces, safety
-filter) and the rest (indices, bridge outputs, the step result).
+filter) and the rest (indices, bridge outputs, the step result).  Then the step's six main
+operations each timed alone, repeatedly on one mid-run state (warm caches, no other work in
+between; :func:`pieces`): the least each costs in this formulation, against the per-step budget
+of the 20x target (dt / 20 = 250 us at dt 0.005 s).
 Single-thread BLAS, set as the ``vrbi`` commands set it (:func:`~vrbi_ros.engine.threads.engine_threads`:
 one thread unless OMP/OPENBLAS/MKL_NUM_THREADS are set), medians of several runs.
 
@@ -74,6 +77,52 @@ def one_run(sc, steps: int, split: bool) -> dict:
     return out
 
 
+def pieces(sim, repeats: int = 2000) -> dict:
+    """[us] each main operation of ``CoupledStepper.step`` alone, on the current state, repeated
+    ``repeats`` times (median of 5 batches): the history product r_s = [M | C | F] [h_a; h_v; u_g],
+    the banded substitution on all rows, the Woodbury correction's substitution on its window,
+    the interface matrix assembled from the inverse's blocks, its banded LU solve (dgbsv) and the
+    vehicles' W^T rows.  Warm caches: a floor, not the cost inside a step (where the operations
+    evict each other's arrays)."""
+    from scipy.linalg.lapack import dgbsv
+
+    from vrbi_ros.engine.coupling.stepper import _solve
+    st = sim.stepper
+    part, nk = st._part, st.nk
+    e, R, pat = st._kinematics(st.t)
+    W, N = st._w_rows(R), R[:, :, :nk]
+    x = st._buffers[st._current][part.n:].copy()
+    r = part.history @ x
+    w = pat.window
+    load = r[:w.t1 - w.t0] if w is not None else None
+    ab = st._interface_matrix(pat, W, N)
+    Wz = (W.swapaxes(1, 2) @ r[pat.rows].reshape(W.shape[0], W.shape[1], -1)).reshape(-1, r.shape[1])
+    kl, ku = pat.coupling.kl, pat.coupling.ku
+    work = {
+        "history_product": lambda: part.history @ x,
+        "banded_solve_all_rows": lambda: part.solve(r),
+        "window_solve": (lambda: _solve(w.schur, load)) if w is not None else None,
+        "interface_matrix": lambda: st._interface_matrix(pat, W, N),
+        "interface_lu_solve": lambda: dgbsv(kl, ku, ab.copy(order="F"), Wz),
+        "w_rows": lambda: st._w_rows(R),
+    }
+    copy = lambda: ab.copy(order="F")  # noqa: E731   (subtracted from the LU's time)
+    out = {}
+    for name, f in list(work.items()) + [("_copy", copy)]:
+        if f is None:
+            continue
+        f()
+        batches = []
+        for _ in range(5):
+            t = time.perf_counter()
+            for _ in range(repeats // 5):
+                f()
+            batches.append((time.perf_counter() - t) / (repeats // 5) * 1e6)
+        out[name] = statistics.median(batches)
+    out["interface_lu_solve"] -= out.pop("_copy")
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--repeats", type=int, default=3)
@@ -91,6 +140,10 @@ def main() -> None:
     plain = [one_run(sc, args.steps, split=False) for _ in range(args.repeats)]
     split = one_run(sc, args.steps, split=True)
     med = statistics.median(r["ms_per_step"] for r in plain)
+    floor_sim = simulate_mod.Simulation(sc)
+    for _ in range(min(args.steps, floor_sim.n_steps)):
+        floor_sim.step()
+    floor = pieces(floor_sim)
     summary = {
         "scenario": "moving_train", "cars": args.cars, "speed_kmh": sc.speed_kmh, "dt_s": sc.dt_s,
         "dofs": plain[0]["dofs"], "contact_dofs": plain[0]["contact_dofs"], "setup_s": setup,
@@ -98,6 +151,8 @@ def main() -> None:
         "ms_per_step_runs": [r["ms_per_step"] for r in plain], "ms_per_step_median": med,
         "realtime_factor_median": sc.dt_s / (med * 1e-3), "target_realtime_factor": 20.0,
         "split_ms_per_step": split["split_ms_per_step"],
+        "pieces_alone_us": floor, "pieces_alone_sum_us": sum(floor.values()),
+        "budget_us_per_step_at_target": 1e6 * sc.dt_s / 20.0,
     }
     print(f"moving train: {args.cars} cars, {sc.speed_kmh:.0f} km/h, dt {sc.dt_s} s, {summary['dofs']} structure DOFs, "
           f"{summary['contact_dofs']} contact DOFs; set-up {setup:.2f} s; compiled kernels {kernels_s:.2f} s "
@@ -106,6 +161,11 @@ def main() -> None:
           f"-> {summary['realtime_factor_median']:.2f} x real time (target 20)")
     for k, v in summary["split_ms_per_step"].items():
         print(f"    {k:15s} {v:7.3f} ms/step")
+    print(f"  the main operations alone (warm caches, after {min(args.steps, floor_sim.n_steps)} steps; us):")
+    for k, v in floor.items():
+        print(f"    {k:22s} {v:7.1f}")
+    print(f"    {'sum':22s} {summary['pieces_alone_sum_us']:7.1f}   (budget per step at 20 x: "
+          f"{summary['budget_us_per_step_at_target']:.0f} us, everything included)")
     print(json.dumps(summary))
 
 

@@ -665,7 +665,8 @@ class CoupledStepper:
         z = part.solve(r, out=B[:n])                                         # written as the new state d
         W = self._w_rows(R)                                                   # (C, nw 10, nc)
         Wz = W.swapaxes(1, 2) @ z[pat.rows].reshape(C, nw * 10, k)           # W^T z
-        y = self._solve_interface(pat, self._interface_matrix(pat, W, R[:, :, :nk]), Wz).reshape(C * nc, k)
+        y = np.ascontiguousarray(self._solve_interface(pat, self._interface_matrix(pat, W, R[:, :, :nk]), Wz)
+                                 .reshape(C * nc, k))                         # (LAPACK's is Fortran-ordered)
         if pat.window is None:
             kernels.scatter_wheels(r, pat.rows, R, nk, y, -1.0)              # r_s + N^T (y_rhs - y)
             d1 = part.solve(r, out=B[:n])

@@ -1,18 +1,39 @@
 """Compiled kernels (Numba) of the per-step work on small or sparse arrays.
 
 Each kernel does the arithmetic of the numpy / scipy expression it replaces, in the order
-stated in its docstring; they differ from those only by round-off.  Compiled on first use
-(``cache=True``: once per machine, then loaded from Numba's cache in a few ms);
-:func:`compile_all` compiles them at once and returns the time it took (the benchmarks
-report it).
+stated in its docstring; they differ from those only by round-off.  Two ways to run them
+(:data:`BACKEND`):
+
+- ``"aot"``: the module :mod:`.aot` built ahead of time from this source (``make`` builds it
+  when it sets up ``.venv``), imported in under a millisecond, without Numba;
+- ``"jit"``: Numba's just-in-time compiler, when no built module matches this source (or
+  ``VRBI_KERNELS=jit``): compiled on first use (``cache=True``: once per machine, then loaded
+  from Numba's cache; ``import numba`` and its compiler's set-up cost a process ~0.45 s).
+
+:func:`compile_all` calls every kernel once and returns the time it took (the benchmarks
+report it); its argument types are the ones the engine passes, and the ones the built module
+is compiled for.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
-from numba import njit
+
+from . import aot as _aot
+
+_BUILT = _aot.load()
+if _BUILT is None:
+    from numba import njit
+    #: which compiled code runs the kernels: "aot" (the built module) or "jit" (Numba at first use)
+    BACKEND = "jit"
+else:
+    def njit(*_args, **_options):
+        """The kernels below stay plain Python functions: the built module's replace them."""
+        return lambda f: f
+    BACKEND = "aot"
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
@@ -512,3 +533,11 @@ def compile_all() -> float:
                    np.zeros((1, 2)))
     banded_assemble(np.zeros(1), i64, i64, np.zeros(2))
     return time.perf_counter() - t0
+
+
+if _BUILT is not None:                      # the built module's kernels replace the Python functions
+    _module, _specs = _BUILT
+    _check = os.environ.get("VRBI_KERNEL_CHECK", "") not in ("", "0")
+    for _name in _aot.KERNELS:
+        globals()[_name] = (_aot.checked(_name, getattr(_module, _name), _specs[_name]) if _check
+                            else getattr(_module, _name))

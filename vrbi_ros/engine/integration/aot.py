@@ -1,0 +1,172 @@
+"""The compiled kernels ahead of time: one extension module built at install, so that no process
+pays Numba's start-up.
+
+:mod:`.kernels` is written for Numba's just-in-time compiler.  Loading its cached machine code
+still costs every process about half a second: ``import numba`` (0.2 s) and, at the first kernel
+call, the set-up of Numba's compiler context (0.25 s, measured by cProfile in ``vrbi simulate``,
+where it counted in ``wall_time_s``).  :func:`main` (``make`` runs it when it sets up ``.venv``:
+``VRBI_KERNELS=jit python -c 'from vrbi_ros.engine.integration.aot import main; main()'``) compiles the same functions with ``numba.pycc`` into a plain
+extension module, ``_vrbi_kernels_<digest>``, beside the installed packages; :mod:`.kernels`
+then imports that (in under a millisecond, without Numba) instead of compiling.  The machine
+code is the same LLVM output from the same source, tuned for this CPU (``target_cpu = host``).
+
+The module's name carries a digest of the kernels' source, numpy's and Python's versions and the
+CPU (model and feature flags): after any change to one of them the module no longer matches and
+:mod:`.kernels` falls back to Numba's just-in-time compiler (``VRBI_KERNELS=jit`` forces that)
+until it is rebuilt.
+
+An ahead-of-time function converts its arguments to the types it was compiled for without
+checking them (an int64 array where int32 is expected is read as garbage, or crashes the
+process).  Each kernel is therefore compiled for exactly the argument types the engine passes
+(the types :func:`.kernels.compile_all` calls them with), and a side file lists them:
+with ``VRBI_KERNEL_CHECK=1`` (the test suite sets it) every call is checked against that list
+first and a mismatch raises ``TypeError`` naming the kernel and the argument.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import sys
+import sysconfig
+import tempfile
+from pathlib import Path
+
+#: the kernels compiled ahead of time (every public kernel of :mod:`.kernels`)
+KERNELS = ("cholesky_solve", "wheel_rows", "vehicle_rhs", "scatter_wheels", "window_correct", "finish_step",
+           "pattern_rows", "pattern_blocks", "gather_blocks", "banded_assemble", "filter_yq", "contact_forces",
+           "bridge_outputs")
+PREFIX = "_vrbi_kernels_"
+SOURCE = Path(__file__).with_name("kernels.py")
+
+
+def _cpu() -> str:
+    """This CPU's model and feature flags (Linux; the machine type elsewhere)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            lines = [ln for ln in f if ln.startswith(("model name", "flags", "Features"))]
+        return "".join(sorted(set(lines)))
+    except OSError:
+        return platform.machine()
+
+
+def digest() -> str:
+    """The 16 hex digits naming the module built from this source for this interpreter and CPU."""
+    import numpy as np
+    h = hashlib.sha256(SOURCE.read_bytes())
+    for part in (np.__version__, sys.version, platform.machine(), _cpu()):
+        h.update(b"\0" + part.encode())
+    return h.hexdigest()[:16]
+
+
+def module_name() -> str:
+    return PREFIX + digest()
+
+
+def _spec(t) -> list | None:
+    """[dtype, ndim, layout] of a Numba array type (None for a scalar argument)."""
+    from numba.core import types
+    if isinstance(t, types.Array):
+        return [str(t.dtype), int(t.ndim), t.layout]
+    return None
+
+
+def build(out_dir: Path | None = None) -> Path:
+    """Compile :data:`KERNELS` into ``<out_dir>/<module_name()>`` (default: this interpreter's
+    site-packages) with the argument types :func:`.kernels.compile_all` calls them with; write
+    the side file of those types; remove the modules of other digests.  Returns the module's path.
+    The module and its side file are written under temporary names and renamed into place: a
+    failed build leaves no half-written module."""
+    os.environ["VRBI_KERNELS"] = "jit"            # compile the Numba dispatchers, not a built module
+    from numba.pycc import CC
+
+    from . import kernels
+    if kernels.BACKEND != "jit":
+        raise RuntimeError("the kernels were imported from a built module before the build: run it with VRBI_KERNELS=jit")
+    kernels.compile_all()
+    out_dir = Path(out_dir or sysconfig.get_paths()["purelib"])
+    name = module_name()
+    specs = {}
+    with tempfile.TemporaryDirectory(dir=out_dir, prefix=".vrbi-kernels-build-") as tmp:
+        cc = CC(name)
+        cc.output_dir = tmp
+        cc.target_cpu = "host"
+        cc.verbose = False
+        for k in KERNELS:
+            dispatcher = getattr(kernels, k)
+            sigs = dispatcher.nopython_signatures
+            if len(sigs) != 1:
+                raise RuntimeError(f"kernel {k}: compile_all compiled {len(sigs)} signatures, expected exactly one")
+            specs[k] = [_spec(t) for t in sigs[0].args]
+            cc.export(k, sigs[0])(dispatcher.py_func)
+        cc.compile()
+        built = [p for p in Path(tmp).iterdir() if p.name.startswith(name) and p.suffix in (".so", ".pyd")]
+        if len(built) != 1:
+            raise RuntimeError(f"numba.pycc wrote {[p.name for p in Path(tmp).iterdir()]}, expected one module {name}")
+        target = out_dir / built[0].name
+        side = out_dir / (name + ".json")
+        (Path(tmp) / side.name).write_text(json.dumps(specs, indent=1))
+        for old in out_dir.glob(PREFIX + "*"):
+            if not old.name.startswith(name):
+                old.unlink()
+        os.replace(Path(tmp) / side.name, side)
+        os.replace(built[0], target)
+    return target
+
+
+def load():
+    """(module, argument specs) of the built module matching this source, or None."""
+    if os.environ.get("VRBI_KERNELS", "").lower() == "jit":
+        return None
+    import importlib
+    name = module_name()
+    try:
+        module = importlib.import_module(name)
+    except ImportError:
+        return None
+    side = Path(module.__file__).with_name(name + ".json")
+    try:
+        specs = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return None
+    if set(specs) != set(KERNELS) or not all(hasattr(module, k) for k in KERNELS):
+        return None
+    return module, specs
+
+
+def checked(name: str, fn, spec: list):
+    """``fn`` with its array arguments checked against ``spec`` (dtype, ndim, C layout) first."""
+    import numpy as np
+    expected = [(i, np.dtype(s[0]), s[1], s[2]) if s is not None else None for i, s in enumerate(spec)]
+
+    def call(*args):
+        if len(args) != len(expected):
+            raise TypeError(f"kernel {name}: {len(args)} arguments, expected {len(expected)}")
+        for e, a in zip(expected, args):
+            if e is None:
+                continue
+            i, dtype, ndim, layout = e
+            if not isinstance(a, np.ndarray) or a.dtype != dtype or a.ndim != ndim or \
+                    (layout == "C" and not a.flags.c_contiguous) or (layout == "F" and not a.flags.f_contiguous):
+                got = (f"{a.dtype}, {a.ndim}-d, {'C' if a.flags.c_contiguous else 'F' if a.flags.f_contiguous else 'A'}"
+                       if isinstance(a, np.ndarray) else type(a).__name__)
+                raise TypeError(f"kernel {name}: argument {i} is ({got}), compiled for ({dtype}, {ndim}-d, {layout})")
+        return fn(*args)
+
+    call.__name__ = call.__qualname__ = name
+    call.__doc__ = fn.__doc__
+    return call
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="vrbi_ros.engine.integration.aot", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=None, help="directory for the module (default: site-packages)")
+    args = p.parse_args(argv)
+    import time
+    t0 = time.perf_counter()
+    path = build(args.out)
+    print(f"compiled kernels: {path} ({time.perf_counter() - t0:.0f} s)")
+    return 0
