@@ -641,8 +641,10 @@ def test_monitor_stops_on_a_sequence_gap(harness):
 # ----------------------------------------------------------------------------- middleware settings
 def test_fastdds_profiles_are_written_once_and_yield_to_the_users(monkeypatch, tmp_path):
     """use_fastdds_profiles writes the XML (well-formed: writers' heartbeat 100 ms, 10 initial
-    announcements) and names it in both of Fast DDS' variables; a profiles file the user names
-    already is left alone; the streaming nodes get the events executor."""
+    announcements, a periodic announcement every 0.5 s; Fast DDS parses it without an error: an
+    element it does not know makes it ignore the whole profile, saying so only in its log) and
+    names it in both of Fast DDS' variables; a profiles file the user names already is left
+    alone; the streaming nodes get the events executor."""
     import xml.etree.ElementTree as ET
 
     from vrbi_ros.nodes import events_executor
@@ -659,6 +661,15 @@ def test_fastdds_profiles_are_written_once_and_yield_to_the_users(monkeypatch, t
     period = root.find("p:data_writer/p:times/p:heartbeatPeriod", ns)
     assert int(period.find("p:sec", ns).text) == 0 and int(period.find("p:nanosec", ns).text) == 100_000_000
     assert root.find(".//p:initialAnnouncements/p:count", ns).text == "10"
+    lease = root.find(".//p:discovery_config/p:leaseAnnouncement", ns)
+    assert int(lease.find("p:sec", ns).text) == 0 and int(lease.find("p:nanosec", ns).text) == 500_000_000
+    participant = subprocess.run(
+        [sys.executable, "-c", "import rclpy; rclpy.init(); n = rclpy.create_node('vrbi_profile_check'); "
+                               "n.destroy_node(); rclpy.shutdown(); print('participant ok')"],
+        env=dict(os.environ, RMW_IMPLEMENTATION="rmw_fastrtps_cpp"), capture_output=True, text=True, timeout=120)
+    said = participant.stdout + participant.stderr                  # (Fast DDS logs to stdout)
+    assert participant.returncode == 0 and "participant ok" in participant.stdout, said
+    assert "XMLPARSER" not in said and "Error" not in said, said
     monkeypatch.setenv(Q.PROFILES_VARIABLES[0], "/my/own.xml")
     monkeypatch.delenv(Q.PROFILES_VARIABLES[1])
     assert Q.use_fastdds_profiles() == {} and os.environ[Q.PROFILES_VARIABLES[0]] == "/my/own.xml"

@@ -232,14 +232,22 @@ def keep_all(qos: QoSProfile) -> QoSProfile:
 #: with 100 ms it waits at most about that.  A writer whose samples are all acknowledged sends
 #: no periodic heartbeat, so an idle graph costs nothing more.  The QoS of every entity
 #: (reliability, durability, history) is still the one rmw_fastrtps sets from this module's
-#: profiles; only the timing comes from here.  Discovery's own endpoints keep Fast DDS' timing:
-#: a first sample can still wait 0.1-3 s for a late discovery (docs/benchmarks.md).
+#: profiles; only the timing comes from here.
+#:
+#: Every participant also repeats its announcement every 0.5 s (``leaseAnnouncement``; Fast DDS:
+#: 3 s).  A participant that misses another's initial announcements (both starting on a busy CPU,
+#: as the nodes of ``vrbi launch`` do) finds it only at the next periodic one: with 3 s the
+#: monitor heard the publisher's RunInfo 2.9 s after the publisher came up and the solver began
+#: its stream 2.3 s late, in nearly every ``vrbi launch --max-speed`` (whole command 8.6-9.0 s
+#: against 6.5-7.0 s with 0.5 s; docs/benchmarks.md).  Six participants announcing twice a
+#: second cost a few hundred bytes each time; the lease (Fast DDS' 20 s) is unchanged.
 FASTDDS_PROFILES_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="vrbi_participant" is_default_profile="true">
     <rtps>
       <builtin>
         <discovery_config>
+          <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
           <initialAnnouncements>
             <count>10</count>
             <period><sec>0</sec><nanosec>50000000</nanosec></period>
