@@ -44,8 +44,8 @@ other than "complete") ends the stream (reason ``aborted: ground_motion_publishe
   or, with the parameter ``start_on`` naming a stream (``/vrbi/wheelset_safety`` under the
   launcher), the moment that stream's sample 0 of this run arrives: the whole chain publisher ->
   solver -> monitor has then matched and answered.  Why: a reader that matches its writer late
-  (discovery finishing at different moments on the two sides, up to Fast DDS' 3 s announcement
-  period) gets what it missed in one burst, and every sample sent meanwhile waits for it: a
+  (discovery finishing at different moments on the two sides, up to the participants' 0.5 s
+  announcement period, :data:`~vrbi_ros.nodes.qos.FASTDDS_PROFILES_XML`) gets what it missed in one burst, and every sample sent meanwhile waits for it: a
   monitor that matched the solver 0.4 s late made the first ~80 samples' latency 0.1-0.4 s at
   rate 1.  Sample 0 itself still waits for the discovery (the first sample of a live feed);
   a solver slower than the rate paces the stream instead (a warning says so once);
