@@ -53,6 +53,15 @@ def test_make_built_the_kernels_for_this_source():
                           "print(kernels.BACKEND, 'numba' in sys.modules)"], capture_output=True, text=True,
                          timeout=300)
     assert out.stdout.split() == ["aot", "False"], out.stderr
+    # every public kernel runs from the built module (none left a plain Python function)
+    jit = subprocess.run([sys.executable, "-c", "from vrbi_ros.engine.integration import aot, kernels; "
+                          "print(' '.join(aot.kernel_names(kernels)))"], env=dict(os.environ, VRBI_KERNELS="jit"),
+                         capture_output=True, text=True, timeout=300)
+    names = jit.stdout.split()
+    assert len(names) >= 13, jit.stderr
+    python_functions = [n for n in names if type(getattr(kernels, n)).__name__ == "function"
+                        and getattr(getattr(kernels, n), "__module__", "") == kernels.__name__]
+    assert not python_functions, f"kernels left as Python functions: {python_functions}"
 
 
 def test_built_kernels_equal_the_jit_kernels():

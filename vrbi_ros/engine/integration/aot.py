@@ -35,10 +35,6 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-#: the kernels compiled ahead of time (every public kernel of :mod:`.kernels`)
-KERNELS = ("cholesky_solve", "wheel_rows", "vehicle_rhs", "scatter_wheels", "window_correct", "finish_step",
-           "pattern_rows", "pattern_blocks", "gather_blocks", "banded_assemble", "filter_yq", "contact_forces",
-           "bridge_outputs")
 PREFIX = "_vrbi_kernels_"
 SOURCE = Path(__file__).with_name("kernels.py")
 
@@ -74,8 +70,15 @@ def _spec(t) -> list | None:
     return None
 
 
+def kernel_names(kernels) -> list[str]:
+    """The public kernels of the module ``kernels`` imported with Numba (its dispatchers whose
+    names do not start with an underscore; the private ones are helpers they call)."""
+    from numba.core.registry import CPUDispatcher
+    return sorted(n for n, v in vars(kernels).items() if isinstance(v, CPUDispatcher) and not n.startswith("_"))
+
+
 def build(out_dir: Path | None = None) -> Path:
-    """Compile :data:`KERNELS` into ``<out_dir>/<module_name()>`` (default: this interpreter's
+    """Compile every public kernel (:func:`kernel_names`) into ``<out_dir>/<module_name()>`` (default: this interpreter's
     site-packages) with the argument types :func:`.kernels.compile_all` calls them with; write
     the side file of those types; remove the modules of other digests.  Returns the module's path.
     The module and its side file are written under temporary names and renamed into place: a
@@ -95,7 +98,7 @@ def build(out_dir: Path | None = None) -> Path:
         cc.output_dir = tmp
         cc.target_cpu = "host"
         cc.verbose = False
-        for k in KERNELS:
+        for k in kernel_names(kernels):
             dispatcher = getattr(kernels, k)
             sigs = dispatcher.nopython_signatures
             if len(sigs) != 1:
@@ -132,7 +135,7 @@ def load():
         specs = json.loads(side.read_text())
     except (OSError, ValueError):
         return None
-    if set(specs) != set(KERNELS) or not all(hasattr(module, k) for k in KERNELS):
+    if not specs or not all(hasattr(module, k) for k in specs):
         return None
     return module, specs
 
