@@ -139,7 +139,7 @@ def main() -> int:
     user = {v: os.environ[v] for v in THREAD_VARIABLES if os.environ.get(v)}
     engine_threads(1)                      # the per-run part in this process, as the command does
     from vrbi_ros.engine.integration import kernels
-    kernels_s = kernels.compile_all()      # Numba: compiled on a machine's first run, then loaded from its cache
+    kernels_s = kernels.compile_all()      # built ahead of time (make), or Numba's JIT at first use
     speeds = parse_range(args.speeds, "--speeds", allow_zero=False)
     pgas = parse_range(args.pga, "--pga")
     n_rec = len([r for r in args.records.split(",") if r.strip()])

@@ -3,7 +3,8 @@
 Prints simulated seconds per wall second (the real-time factor; target >= 20 on one core)
 and the per-step cost split: the coupled step (``CoupledStepper.step``: history, solves,
 moving contacts, interface), contact forces (vehicle state and wheel forces, safety
-filter) and the rest (indices, bridge outputs, the step result).  Then the step's six main
+filter) and the rest (indices, bridge outputs, the step result); then every operation the step
+calls with its exclusive time inside the step (:func:`step_parts`).  Then the step's six main
 operations each timed alone, repeatedly on one mid-run state (warm caches, no other work in
 between; :func:`pieces`): the least each costs in this formulation, against the per-step budget
 of the 20x target (dt / 20 = 250 us at dt 0.005 s).
@@ -49,6 +50,74 @@ def instrument(totals):
                     totals[__phase] += time.perf_counter() - t
             setattr(owner, name, wrapped)
     return originals
+
+
+def step_parts(sc, steps: int) -> dict:
+    """[us per step] the exclusive time of each operation ``Simulation.step`` calls (an
+    operation's own timed calls count in theirs, not in it), over ``steps`` steps after 50:
+    the coupled step's element pattern, gather of the inverse's blocks, interface matrix and its
+    LU, W^T rows, banded substitutions (all rows / the window), history product, compiled
+    kernels, the rest of the step (its own Python: argument handling, small numpy operations)
+    and the step's result (contact forces, safety indices, bridge outputs).  Timers cost about
+    1 us per call, so the parts add up to a little more than an untimed step."""
+    from vrbi_ros.engine.integration import kernels
+    sim = simulate_mod.Simulation(sc)
+    for _ in range(50):
+        sim.step()
+    part = sim.stepper._part
+    totals, stack = defaultdict(float), []
+
+    def timed(label, fn):
+        def wrapped(*a, **k):
+            lab = label(*a) if callable(label) else label
+            stack.append(0.0)
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                elapsed = time.perf_counter() - t
+                child = stack.pop()
+                totals[lab] += elapsed - child
+                if stack:
+                    stack[-1] += elapsed
+        return wrapped
+
+    C = stepper_mod.CoupledStepper
+    targets = [(simulate_mod.Simulation, "step", "simulation_glue"), (simulate_mod.Simulation, "_result", "step_result"),
+               (C, "step", "coupled_step_glue"), (C, "_pattern", "element_pattern"),
+               (C, "_gather_columns", "gather_inverse_blocks"), (C, "_interface_matrix", "interface_matrix"),
+               (C, "_solve_interface", "interface_lu_solve"), (C, "_w_rows", "w_rows"),
+               (stepper_mod, "_solve", lambda solver, *a: "substitution_all_rows" if solver.n == part.n
+                else "substitution_window")]
+    targets += [(kernels, k, "kernel_" + k) for k in ("wheel_rows", "vehicle_rhs", "scatter_wheels", "window_correct",
+                                                      "finish_step")]
+    originals = []
+    for owner, name, label in targets:
+        fn = getattr(owner, name)
+        originals.append((owner, name, fn))
+        setattr(owner, name, timed(label, fn))
+
+    class TimedProduct:                      # the history product r_s = [M | C | F] [...] (a sparse product)
+        def __init__(self, A):
+            self.A = A
+
+        def __matmul__(self, x):
+            return timed("history_product", self.A.__matmul__)(x)
+
+    history = part.history
+    part.history = TimedProduct(history)
+    try:
+        n = min(steps, sim.n_steps - 50)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            sim.step()
+        wall = time.perf_counter() - t0
+    finally:
+        part.history = history
+        restore(originals)
+    out = {k: 1e6 * v / n for k, v in sorted(totals.items(), key=lambda kv: -kv[1])}
+    out["_total"] = 1e6 * wall / n
+    return out
 
 
 def restore(originals):
@@ -132,7 +201,7 @@ def main() -> None:
     args = p.parse_args()
     engine_threads(1)
     from vrbi_ros.engine.integration import kernels
-    kernels_s = kernels.compile_all()        # Numba: compiled on the first run on a machine, then loaded from its cache
+    kernels_s = kernels.compile_all()        # built ahead of time (make), or Numba's JIT at first use
     sc = load_scenario("moving_train").with_overrides(record=args.record, cars=args.cars)
     t0 = time.perf_counter()
     simulate_mod.Simulation(sc)
@@ -144,23 +213,30 @@ def main() -> None:
     for _ in range(min(args.steps, floor_sim.n_steps)):
         floor_sim.step()
     floor = pieces(floor_sim)
+    parts = step_parts(sc, args.steps)
     summary = {
         "scenario": "moving_train", "cars": args.cars, "speed_kmh": sc.speed_kmh, "dt_s": sc.dt_s,
         "dofs": plain[0]["dofs"], "contact_dofs": plain[0]["contact_dofs"], "setup_s": setup,
-        "kernels_compile_or_load_s": kernels_s,
+        "kernels_compile_or_load_s": kernels_s, "kernels_backend": kernels.BACKEND,
         "ms_per_step_runs": [r["ms_per_step"] for r in plain], "ms_per_step_median": med,
         "realtime_factor_median": sc.dt_s / (med * 1e-3), "target_realtime_factor": 20.0,
         "split_ms_per_step": split["split_ms_per_step"],
-        "pieces_alone_us": floor, "pieces_alone_sum_us": sum(floor.values()),
+        "step_parts_us": parts, "pieces_alone_us": floor, "pieces_alone_sum_us": sum(floor.values()),
         "budget_us_per_step_at_target": 1e6 * sc.dt_s / 20.0,
     }
     print(f"moving train: {args.cars} cars, {sc.speed_kmh:.0f} km/h, dt {sc.dt_s} s, {summary['dofs']} structure DOFs, "
           f"{summary['contact_dofs']} contact DOFs; set-up {setup:.2f} s; compiled kernels {kernels_s:.2f} s "
-          f"(compiled on a machine's first run, then loaded from Numba's cache)")
+          + ("(built ahead of time)" if kernels.BACKEND == "aot" else
+             "(Numba's JIT: compiled on a machine's first run, then loaded from its cache)"))
     print(f"  per step (median of {args.repeats} x {plain[0]['steps']} steps): {med:.3f} ms "
           f"-> {summary['realtime_factor_median']:.2f} x real time (target 20)")
     for k, v in summary["split_ms_per_step"].items():
         print(f"    {k:15s} {v:7.3f} ms/step")
+    print(f"  inside the step (exclusive times, one timed run of {min(args.steps, floor_sim.n_steps - 50)} steps; us):")
+    for k, v in parts.items():
+        if k != "_total":
+            print(f"    {k:26s} {v:7.1f}")
+    print(f"    {'(the timed steps)':26s} {parts['_total']:7.1f}")
     print(f"  the main operations alone (warm caches, after {min(args.steps, floor_sim.n_steps)} steps; us):")
     for k, v in floor.items():
         print(f"    {k:22s} {v:7.1f}")
