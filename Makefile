@@ -50,13 +50,13 @@ $(STAMP): $(MSGSTAMP) setup.py package.xml
 	$(PIP) install --no-build-isolation --no-deps -e .
 	@touch $@
 
-# The engine's compiled kernels built ahead of time into the venv (numba.pycc, ~15-30 s), so that no
+# The engine's compiled kernels built ahead of time into the venv (numba.pycc, 8-25 s), so that no
 # process pays Numba's start-up (vrbi_ros/engine/integration/aot.py); rebuilt when the kernels
-# change.  Should the build fail, the kernels stay Numba-compiled at first use (slower start only).
+# change.  Should the build fail, the kernels stay Numba-compiled at first use (slower start only)
+# and the next make tries again.
 $(AOTSTAMP): $(STAMP) vrbi_ros/engine/integration/kernels.py vrbi_ros/engine/integration/aot.py
-	VRBI_KERNELS=jit $(VPY) -c 'from vrbi_ros.engine.integration.aot import main; main()' || \
-	  echo "warning: the kernels were not built ahead of time; Numba compiles them at first use" >&2
-	@touch $@
+	VRBI_KERNELS=jit $(VPY) -c 'from vrbi_ros.engine.integration.aot import main; main()' && touch $@ || \
+	  echo "warning: the kernels were not built ahead of time (tried again by the next make); Numba compiles them at first use" >&2
 
 clean:
 	rm -rf $(VENV) build msg_defs/build *.egg-info

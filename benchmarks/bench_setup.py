@@ -49,7 +49,7 @@ STAGES = {
     "    cholesky_banded": ("vrbi_ros.engine.integration.banded", "BandedSPDSolver", "__init__"),
     "  inverse blocks": ("vrbi_ros.engine.coupling.stepper", "StructureInverse", "_invert"),
     "  sparse factor": ("vrbi_ros.engine.integration.banded", "BandedSPDSolver", "_sparse_factor"),
-    "numba (first cholesky_solve)": ("vrbi_ros.engine.integration.banded", None, "cholesky_solve"),
+    "compiled kernels (first cholesky_solve)": ("vrbi_ros.engine.integration.banded", None, "cholesky_solve"),
     "stepper": ("vrbi_ros.engine.coupling.stepper", "CoupledStepper", "__init__"),
     "  split vehicle": ("vrbi_ros.engine.coupling.stepper", "CoupledStepper", "_split_vehicle"),
     "  static equilibrium": ("vrbi_ros.engine.coupling.stepper", "CoupledStepper", "_static_equilibrium"),
@@ -81,7 +81,7 @@ def _stage_child(mode: str, cache_dir: str) -> dict:
         if holder is None or not hasattr(holder, name):
             continue
         fn = getattr(holder, name)
-        once = stage.startswith("numba")
+        once = stage.startswith("compiled kernels")
 
         def wrapped(*a, __fn=fn, __stage=stage, __once=once, **k):
             if __once and __stage in first:

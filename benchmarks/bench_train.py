@@ -92,10 +92,7 @@ def step_parts(sc, steps: int) -> dict:
     targets += [(kernels, k, "kernel_" + k) for k in ("wheel_rows", "vehicle_rhs", "scatter_wheels", "window_correct",
                                                       "finish_step")]
     originals = []
-    for owner, name, label in targets:
-        fn = getattr(owner, name)
-        originals.append((owner, name, fn))
-        setattr(owner, name, timed(label, fn))
+    history = part.history
 
     class TimedProduct:                      # the history product r_s = [M | C | F] [...] (a sparse product)
         def __init__(self, A):
@@ -104,10 +101,13 @@ def step_parts(sc, steps: int) -> dict:
         def __matmul__(self, x):
             return timed("history_product", self.A.__matmul__)(x)
 
-    history = part.history
-    part.history = TimedProduct(history)
+    n = max(1, min(steps, sim.n_steps - 50))
     try:
-        n = min(steps, sim.n_steps - 50)
+        for owner, name, label in targets:
+            fn = getattr(owner, name)
+            originals.append((owner, name, fn))
+            setattr(owner, name, timed(label, fn))
+        part.history = TimedProduct(history)
         t0 = time.perf_counter()
         for _ in range(n):
             sim.step()

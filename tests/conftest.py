@@ -18,10 +18,10 @@ VRBI_TEST_ROS_DOMAIN_ID forces the session's domain (it must lie in the range).
 Set-up cache: the session exports VRBI_CACHE_DIR, a temporary directory of its own (removed at
 the end), so that no test reads or writes the user's ~/.cache/vrbi_ros.
 
-Compiled kernels: the session exports VRBI_KERNEL_CHECK=1, so that every call of a kernel built
-ahead of time (vrbi_ros.engine.integration.aot) is checked against the argument types it was
-compiled for (a mismatch raises TypeError instead of reading garbage), in this process and in
-every command the tests start.
+Compiled kernels: the session exports VRBI_KERNEL_CHECK=1 (the default, made explicit against a
+user's 0), so that every call of a kernel built ahead of time (vrbi_ros.engine.integration.aot)
+is checked against the argument types it was compiled for (a mismatch raises TypeError instead
+of reading garbage), in this process and in every command the tests start.
 
 Ctrl-C: tests stop commands with SIGINT and expect status 130.  A shell that starts pytest in
 the background (``nohup``, ``&`` without job control) leaves SIGINT ignored, and an ignored

@@ -29,8 +29,18 @@ RUN = textwrap.dedent("""
     for _ in range(30):
         st.step(*[rng.normal(size=(3, 3)) * np.array([[0.0], [0.3], [0.5]]) for _ in range(3)])
     q = st.vehicle_state()
+    # a whole run: the window correction, contact forces, filtered YQ and bridge outputs
+    from vrbi_ros.engine.studies.scenario import load_scenario
+    from vrbi_ros.engine.studies.simulate import Simulation
+    sim = Simulation(load_scenario("moving_train").with_overrides(record="tcu068", pga_lateral_gal=80, cars=2,
+                                                                  duration_s=0.4))
+    r = sim.run()
+    run = {k: np.asarray(getattr(r, k)).tolist() for k in ("vertical_force", "lateral_force", "yq", "syq",
+           "filtered_vertical_force", "filtered_lateral_force", "midspan_displacement", "midspan_acceleration",
+           "ballast_lateral", "ballast_vertical", "abutment_kink")}
     json.dump({"backend": kernels.BACKEND, "d": st.d.tolist(), "ddd": st.ddd.tolist(),
-               "q": [x.tolist() for x in q]}, sys.stdout)
+               "q": [x.tolist() for x in q], "window": sim.stepper._pattern_cache.window is not None, "run": run},
+              sys.stdout)
 """)
 
 
@@ -47,8 +57,8 @@ def test_make_built_the_kernels_for_this_source():
     if os.environ.get("VRBI_KERNELS", "").lower() == "jit":
         pytest.skip("VRBI_KERNELS=jit forces Numba's just-in-time kernels")
     assert kernels.BACKEND == "aot", (
-        f"no built kernel module {aot.module_name()} for this source: run `make test` (it rebuilds it), or "
-        "`VRBI_KERNELS=jit .venv/bin/python -c 'from vrbi_ros.engine.integration.aot import main; main()'`")
+        f"no built kernel module {aot.module_name()} for this source, Python, numpy and CPU: `make test` rebuilds "
+        "it after kernels.py changes; after other changes `rm .venv/.vrbi-kernels-built` first")
     out = subprocess.run([sys.executable, "-c", "import sys; from vrbi_ros.engine.integration import kernels; "
                           "print(kernels.BACKEND, 'numba' in sys.modules)"], capture_output=True, text=True,
                          timeout=300)
@@ -67,7 +77,9 @@ def test_make_built_the_kernels_for_this_source():
 def test_built_kernels_equal_the_jit_kernels():
     """Exact answer: the same source compiled ahead of time and just in time gives the same
     coupled states (structure displacement and acceleration, full vehicle states over 30 steps
-    with three state columns) to round-off, 1e-12 of each quantity's largest value."""
+    with three state columns) and the same run of two cars with its window correction (contact
+    forces, filtered forces, YQ and its sliding mean, midspan, ballast and abutment outputs) to
+    round-off, 1e-12 of each quantity's largest value."""
     built = _run({})
     jit = _run({"VRBI_KERNELS": "jit"})
     assert jit["backend"] == "jit"
@@ -79,6 +91,12 @@ def test_built_kernels_equal_the_jit_kernels():
     for a, b in zip(built["q"], jit["q"]):
         a, b = np.array(a), np.array(b)
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+    assert built["window"] and jit["window"]
+    for key, b in jit["run"].items():
+        a, b = np.array(built["run"][key], dtype=float), np.array(b, dtype=float)
+        assert a.shape == b.shape and np.array_equal(np.isnan(a), np.isnan(b)), key
+        ok = ~np.isnan(b)
+        assert np.abs(a[ok] - b[ok]).max() <= 1e-12 * max(np.abs(b[ok]).max(), 1e-300), key
 
 
 def test_checked_kernel_names_the_wrong_argument():
@@ -122,3 +140,26 @@ def test_a_changed_source_names_another_module(tmp_path, monkeypatch):
     edited = aot.module_name()
     assert same.startswith(aot.PREFIX) and edited.startswith(aot.PREFIX) and same != edited
     assert aot.load() is None
+
+
+def test_integer_element_length_steps_as_a_float_one():
+    """Exact answer: an element length given as an integer through the Python API (1 instead of
+    1.0) builds the same system, and the coupled run steps to the same states bit for bit (the
+    track line keeps its coordinates as floats, the type the compiled kernels take; an int64
+    array there was read as floats by the kernel built ahead of time)."""
+    from vrbi_ros.engine.coupling import CoupledStepper, TrackLine, VehicleModel
+    from vrbi_ros.engine.track_bridge import TrackBridgeSystem, load_track_bridge_config
+    from vrbi_ros.engine.vehicle import Car, load_vehicle
+    cfg = load_track_bridge_config()
+    car = VehicleModel.from_car(Car(load_vehicle(), gravity=cfg.gravity))
+    states = []
+    for h in (1, 1.0):
+        system = TrackBridgeSystem(cfg.replace(mesh={"element_length": h}), track_a_before=40.0, track_a_after=20.0)
+        line = TrackLine(system, "A")
+        assert line.x.dtype == np.float64 and isinstance(line.h, float)
+        st = CoupledStepper(system, line, car, [-15.0], 40.0, 0.005, t_end=0.1)
+        rng = np.random.default_rng(2)
+        for _ in range(10):
+            st.step(*[rng.normal(size=3) * np.array([0.0, 0.3, 0.5]) for _ in range(3)])
+        states.append((st.d, st.qf))
+    assert np.array_equal(states[0][0], states[1][0]) and np.array_equal(states[0][1], states[1][1])

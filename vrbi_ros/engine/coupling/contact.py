@@ -56,8 +56,8 @@ class TrackLine:
     def __init__(self, system, track: str):
         self.system = system
         self.track = track
-        self.x = np.asarray(system.x[track])
-        self.h = system.element_length
+        self.x = np.ascontiguousarray(system.x[track], dtype=float)     # [m] (the compiled kernels take float64)
+        self.h = float(system.element_length)
         n_el = self.x.size - 1
         full = np.stack([system.element_dofs(track, e) for e in range(n_el)])
         self.element_contact_dofs = full[:, CONTACT_DOFS]           # (n_el, 10), -1 where fixed

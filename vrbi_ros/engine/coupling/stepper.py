@@ -172,7 +172,7 @@ class Window:
         n = A.shape[0]
         T = slice(t0, t1)
         sides = [s for s in (slice(0, t0), slice(t1, n)) if s.stop > s.start]
-        self.edge = np.unique(np.concatenate([sp.find(A[s, T])[1] for s in sides]))
+        self.edge = np.unique(np.concatenate([sp.find(A[s, T])[1] for s in sides])).astype(np.int32)
         phi, rows = [], []
         correction = np.zeros((self.edge.size, self.edge.size))
         for s in sides:
@@ -355,7 +355,7 @@ class CoupledStepper:
     def __init__(self, system, line: TrackLine, vehicle: VehicleModel, reference_x0, speed: float, dt: float,
                  *, gravity=(1.0,), t_end: float, inverse: "StructureInverse | None" = None):
         self.system, self.line, self.vehicle = system, line, vehicle
-        self.x0 = np.atleast_1d(np.asarray(reference_x0, dtype=float))
+        self.x0 = np.ascontiguousarray(np.atleast_1d(np.asarray(reference_x0, dtype=float)))
         if not (np.isfinite(speed) and speed >= 0):
             raise ValueError(f"speed must be >= 0 m/s, got {speed!r}")
         self.speed = float(speed)

@@ -17,10 +17,12 @@ until it is rebuilt.
 
 An ahead-of-time function converts its arguments to the types it was compiled for without
 checking them (an int64 array where int32 is expected is read as garbage, or crashes the
-process).  Each kernel is therefore compiled for exactly the argument types the engine passes
-(the types :func:`.kernels.compile_all` calls them with), and a side file lists them:
-with ``VRBI_KERNEL_CHECK=1`` (the test suite sets it) every call is checked against that list
-first and a mismatch raises ``TypeError`` naming the kernel and the argument.
+process; an integer track coordinate given through the Python API made a coupled run fail
+with a "singular" interface matrix).  Each kernel is therefore compiled for exactly the
+argument types the engine passes (the types :func:`.kernels.compile_all` calls them with), a
+side file lists them, and every call is checked against that list first (:func:`checked`, about
+1.7 us per call, ~2 % of a coupled step): a mismatch raises ``TypeError`` naming the kernel and
+the argument.  ``VRBI_KERNEL_CHECK=0`` switches the check off.
 """
 
 from __future__ import annotations
@@ -62,12 +64,12 @@ def module_name() -> str:
     return PREFIX + digest()
 
 
-def _spec(t) -> list | None:
-    """[dtype, ndim, layout] of a Numba array type (None for a scalar argument)."""
+def _spec(t) -> list:
+    """[dtype, ndim, layout] of a Numba array type, ["scalar", type] of a scalar one."""
     from numba.core import types
     if isinstance(t, types.Array):
         return [str(t.dtype), int(t.ndim), t.layout]
-    return None
+    return ["scalar", str(t)]
 
 
 def kernel_names(kernels) -> list[str]:
@@ -83,7 +85,6 @@ def build(out_dir: Path | None = None) -> Path:
     the side file of those types; remove the modules of other digests.  Returns the module's path.
     The module and its side file are written under temporary names and renamed into place: a
     failed build leaves no half-written module."""
-    os.environ["VRBI_KERNELS"] = "jit"            # compile the Numba dispatchers, not a built module
     from numba.pycc import CC
 
     from . import kernels
@@ -125,10 +126,10 @@ def load():
     if os.environ.get("VRBI_KERNELS", "").lower() == "jit":
         return None
     import importlib
-    name = module_name()
     try:
+        name = module_name()                      # (reads kernels.py: absent from a bytecode-only install)
         module = importlib.import_module(name)
-    except ImportError:
+    except Exception:                             # noqa: BLE001 - no usable module: Numba's JIT instead
         return None
     side = Path(module.__file__).with_name(name + ".json")
     try:
@@ -141,22 +142,37 @@ def load():
 
 
 def checked(name: str, fn, spec: list):
-    """``fn`` with its array arguments checked against ``spec`` (dtype, ndim, C layout) first."""
+    """``fn`` with its arguments checked against ``spec`` first (arrays: dtype, dimensions and,
+    for a C or F layout, contiguity; integer and boolean scalars: their kind): a call that does
+    not match raises TypeError naming the kernel and the argument instead of reaching compiled
+    code that would read its memory as something else.  About 1-3 us per call."""
     import numpy as np
-    expected = [(i, np.dtype(s[0]), s[1], s[2]) if s is not None else None for i, s in enumerate(spec)]
+    arrays = tuple((i, np.dtype(s[0]), s[1], s[2]) for i, s in enumerate(spec) if s is not None and s[0] != "scalar")
+    ints = tuple(i for i, s in enumerate(spec) if s is not None and s[0] == "scalar" and "int" in s[1])
+    bools = tuple(i for i, s in enumerate(spec) if s is not None and s[0] == "scalar" and s[1] == "bool")
+    nargs = len(spec)
+
+    def wrong(i, a, expected):
+        if isinstance(a, np.ndarray):
+            got = f"{a.dtype}, {a.ndim}-d, {'C' if a.flags.c_contiguous else 'F' if a.flags.f_contiguous else 'A'}"
+        else:
+            got = type(a).__name__
+        return TypeError(f"kernel {name}: argument {i} is ({got}), compiled for ({expected})")
 
     def call(*args):
-        if len(args) != len(expected):
-            raise TypeError(f"kernel {name}: {len(args)} arguments, expected {len(expected)}")
-        for e, a in zip(expected, args):
-            if e is None:
-                continue
-            i, dtype, ndim, layout = e
-            if not isinstance(a, np.ndarray) or a.dtype != dtype or a.ndim != ndim or \
-                    (layout == "C" and not a.flags.c_contiguous) or (layout == "F" and not a.flags.f_contiguous):
-                got = (f"{a.dtype}, {a.ndim}-d, {'C' if a.flags.c_contiguous else 'F' if a.flags.f_contiguous else 'A'}"
-                       if isinstance(a, np.ndarray) else type(a).__name__)
-                raise TypeError(f"kernel {name}: argument {i} is ({got}), compiled for ({dtype}, {ndim}-d, {layout})")
+        if len(args) != nargs:
+            raise TypeError(f"kernel {name}: {len(args)} arguments, expected {nargs}")
+        for i, dtype, ndim, layout in arrays:
+            a = args[i]
+            if not (isinstance(a, np.ndarray) and (a.dtype is dtype or a.dtype == dtype) and a.ndim == ndim
+                    and (layout == "A" or (a.flags.c_contiguous if layout == "C" else a.flags.f_contiguous))):
+                raise wrong(i, a, f"{dtype}, {ndim}-d, {layout}")
+        for i in ints:
+            if isinstance(args[i], (bool, np.bool_)) or not isinstance(args[i], (int, np.integer)):
+                raise wrong(i, args[i], "an integer")
+        for i in bools:
+            if not isinstance(args[i], (bool, np.bool_)):
+                raise wrong(i, args[i], "a bool")
         return fn(*args)
 
     call.__name__ = call.__qualname__ = name

@@ -87,7 +87,10 @@ class BandedSPDSolver:
             self._triangles = self._sparse_factor()
         b = np.asarray(b, dtype=float)
         b2 = np.ascontiguousarray(b.reshape(self.n, -1))
-        x = cholesky_solve(*self._triangles, b2, np.empty_like(b2) if out is None else out.reshape(b2.shape))
+        x = np.empty_like(b2) if out is None else out.reshape(b2.shape)
+        if not x.flags.c_contiguous:
+            raise ValueError("solve_multi: out must be C-ordered (n, k)")
+        cholesky_solve(*self._triangles, b2, x)
         return x.reshape(b.shape)
 
     def _sparse_factor(self) -> tuple:

@@ -537,7 +537,7 @@ def compile_all() -> float:
 
 if _BUILT is not None:                      # the built module's kernels replace the Python functions
     _module, _specs = _BUILT
-    _check = os.environ.get("VRBI_KERNEL_CHECK", "") not in ("", "0")
+    _check = os.environ.get("VRBI_KERNEL_CHECK", "1") != "0"      # checked unless switched off (aot.checked)
     for _name in _specs:                    # every public kernel (the build takes them all)
         globals()[_name] = (_aot.checked(_name, getattr(_module, _name), _specs[_name]) if _check
                             else getattr(_module, _name))

@@ -768,6 +768,9 @@ class _OutputRows:
                        system.ballast_vertical.tocsr()[order][:, cols]], format="csr")
         B.sort_indices()
         self.B = B
+        # the kernel's index types (int32) whatever scipy chose for B
+        self.B_csr = (np.ascontiguousarray(B.indptr, dtype=np.int32), np.ascontiguousarray(B.indices, dtype=np.int32),
+                      np.ascontiguousarray(B.data, dtype=float))
         self.S = np.ascontiguousarray(np.vstack([system.ballast_lateral_support[order],
                                                  system.ballast_vertical_support[order]]))
         self.nb = nb
@@ -786,8 +789,8 @@ class _OutputRows:
         else:
             sub = self.S @ self.zoned(ug)
         md, ma, kink, regions = np.empty(4), np.empty(4), np.empty((2, 2)), np.empty((len(self.bounds), 2))
-        kernels.bridge_outputs(st._state(), n, self.a0, self.mid_pos, self.mid_rows, self.kink_rows, self.B.indptr,
-                               self.B.indices, self.B.data, sub, nb, self.bounds, md, ma, kink, regions)
+        kernels.bridge_outputs(st._state(), n, self.a0, self.mid_pos, self.mid_rows, self.kink_rows, *self.B_csr,
+                               sub, nb, self.bounds, md, ma, kink, regions)
         lat_max, ver_max = regions.max(axis=0)
         return md, ma, float(lat_max), float(ver_max), regions, kink
 
