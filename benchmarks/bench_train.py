@@ -27,29 +27,46 @@ from vrbi_ros.engine.studies import simulate as simulate_mod
 from vrbi_ros.engine.studies.scenario import load_scenario
 from vrbi_ros.engine.threads import engine_threads
 
-PHASES = {
-    "coupled_step": [(stepper_mod.CoupledStepper, "step")],
-    "contact_forces": [(simulate_mod.Simulation, "contact_forces"),
-                       (simulate_mod.safety.ContactForceFilter, "step")],
-}
+#: the per-step split of :func:`one_run`: (owner, function, phase)
+PHASES = [(stepper_mod.CoupledStepper, "step", "coupled_step"),
+          (simulate_mod.Simulation, "contact_forces", "contact_forces"),
+          (simulate_mod.safety.ContactForceFilter, "step", "contact_forces")]
 
 
-def instrument(totals):
-    """Wrap the phase functions to accumulate their wall time (one level, no double counting)."""
-    originals = []
-    for phase, targets in PHASES.items():
-        for owner, name in targets:
-            fn = getattr(owner, name)
-            originals.append((owner, name, fn))
+class Timers:
+    """Wall time per label of the functions it wraps, exclusive: a wrapped call made inside
+    another counts in its own label, not also in the caller's (no double counting)."""
 
-            def wrapped(*a, __fn=fn, __phase=phase, **k):
-                t = time.perf_counter()
-                try:
-                    return __fn(*a, **k)
-                finally:
-                    totals[__phase] += time.perf_counter() - t
-            setattr(owner, name, wrapped)
-    return originals
+    def __init__(self):
+        self.totals = defaultdict(float)
+        self._stack = []
+        self._originals = []
+
+    def wrap(self, label, fn):
+        """``fn`` timed under ``label`` (a string, or a function of the call's arguments giving it)."""
+        def wrapped(*a, **k):
+            lab = label(*a) if callable(label) else label
+            self._stack.append(0.0)
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                elapsed = time.perf_counter() - t
+                self.totals[lab] += elapsed - self._stack.pop()
+                if self._stack:
+                    self._stack[-1] += elapsed
+        return wrapped
+
+    def patch(self, owner, name: str, label) -> None:
+        """Replace ``owner.name`` by its timed version until :meth:`restore`."""
+        fn = getattr(owner, name)
+        self._originals.append((owner, name, fn))
+        setattr(owner, name, self.wrap(label, fn))
+
+    def restore(self) -> None:
+        for owner, name, fn in reversed(self._originals):
+            setattr(owner, name, fn)
+        self._originals.clear()
 
 
 def step_parts(sc, steps: int) -> dict:
@@ -65,22 +82,7 @@ def step_parts(sc, steps: int) -> dict:
     for _ in range(50):
         sim.step()
     part = sim.stepper._part
-    totals, stack = defaultdict(float), []
-
-    def timed(label, fn):
-        def wrapped(*a, **k):
-            lab = label(*a) if callable(label) else label
-            stack.append(0.0)
-            t = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                elapsed = time.perf_counter() - t
-                child = stack.pop()
-                totals[lab] += elapsed - child
-                if stack:
-                    stack[-1] += elapsed
-        return wrapped
+    timers = Timers()
 
     C = stepper_mod.CoupledStepper
     targets = [(simulate_mod.Simulation, "step", "simulation_glue"), (simulate_mod.Simulation, "_result", "step_result"),
@@ -91,51 +93,44 @@ def step_parts(sc, steps: int) -> dict:
                 else "substitution_window")]
     targets += [(kernels, k, "kernel_" + k) for k in ("wheel_rows", "vehicle_rhs", "scatter_wheels", "window_correct",
                                                       "finish_step")]
-    originals = []
     history = part.history
 
     class TimedProduct:                      # the history product r_s = [M | C | F] [...] (a sparse product)
-        def __init__(self, A):
-            self.A = A
-
         def __matmul__(self, x):
-            return timed("history_product", self.A.__matmul__)(x)
+            return timed_product(x)
+
+    timed_product = timers.wrap("history_product", history.__matmul__)
 
     n = max(1, min(steps, sim.n_steps - 50))
     try:
-        for owner, name, label in targets:
-            fn = getattr(owner, name)
-            originals.append((owner, name, fn))
-            setattr(owner, name, timed(label, fn))
-        part.history = TimedProduct(history)
+        for target in targets:
+            timers.patch(*target)
+        part.history = TimedProduct()
         t0 = time.perf_counter()
         for _ in range(n):
             sim.step()
         wall = time.perf_counter() - t0
     finally:
         part.history = history
-        restore(originals)
-    out = {k: 1e6 * v / n for k, v in sorted(totals.items(), key=lambda kv: -kv[1])}
+        timers.restore()
+    out = {k: 1e6 * v / n for k, v in sorted(timers.totals.items(), key=lambda kv: -kv[1])}
     out["_total"] = 1e6 * wall / n
     return out
 
 
-def restore(originals):
-    for owner, name, fn in originals:
-        setattr(owner, name, fn)
-
-
 def one_run(sc, steps: int, split: bool) -> dict:
     sim = simulate_mod.Simulation(sc)
-    totals = defaultdict(float)
-    originals = instrument(totals) if split else []
+    timers = Timers()
     try:
+        for target in PHASES if split else ():
+            timers.patch(*target)
         t0 = time.perf_counter()
         for _ in range(min(steps, sim.n_steps)):
             sim.step()
         wall = time.perf_counter() - t0
     finally:
-        restore(originals)
+        timers.restore()
+    totals = timers.totals
     n = min(steps, sim.n_steps)
     out = {"steps": n, "wall_s": wall, "ms_per_step": 1e3 * wall / n, "realtime_factor": n * sim.dt / wall,
            "dofs": sim.system.ndof, "contact_dofs": 12 * sc.cars}

@@ -103,7 +103,7 @@ def test_checked_kernel_names_the_wrong_argument():
     """A call with an argument of another dtype, dimension or layout than compiled for raises
     TypeError naming the kernel and the argument, and never reaches the compiled code."""
     calls = []
-    spec = [["int32", 1, "C"], None, ["float64", 2, "C"]]
+    spec = [["int32", 1, "C"], ["scalar", "float64"], ["float64", 2, "C"]]
     fn = aot.checked("cholesky_solve", lambda *a: calls.append(a) or "ran", spec)
     ok = (np.zeros(3, dtype=np.int32), 1.0, np.zeros((4, 2)))
     assert fn(*ok) == "ran"

@@ -10,8 +10,8 @@ extension module, ``_vrbi_kernels_<digest>``, beside the installed packages; :mo
 then imports that (in under a millisecond, without Numba) instead of compiling.  The machine
 code is the same LLVM output from the same source, tuned for this CPU (``target_cpu = host``).
 
-The module's name carries a digest of the kernels' source, numpy's and Python's versions and the
-CPU (model and feature flags): after any change to one of them the module no longer matches and
+The module's name carries a digest of the kernels' source and this module's, numpy's and Python's
+versions and the CPU (model and feature flags): after any change to one of them the module no longer matches and
 :mod:`.kernels` falls back to Numba's just-in-time compiler (``VRBI_KERNELS=jit`` forces that)
 until it is rebuilt.
 
@@ -52,9 +52,10 @@ def _cpu() -> str:
 
 
 def digest() -> str:
-    """The 16 hex digits naming the module built from this source for this interpreter and CPU."""
+    """The 16 hex digits naming the module built from this source (the kernels' and this
+    module's, which writes the side file) for this interpreter and CPU."""
     import numpy as np
-    h = hashlib.sha256(SOURCE.read_bytes())
+    h = hashlib.sha256(SOURCE.read_bytes() + b"\0" + Path(__file__).read_bytes())
     for part in (np.__version__, sys.version, platform.machine(), _cpu()):
         h.update(b"\0" + part.encode())
     return h.hexdigest()[:16]
@@ -147,9 +148,9 @@ def checked(name: str, fn, spec: list):
     not match raises TypeError naming the kernel and the argument instead of reaching compiled
     code that would read its memory as something else.  About 1-3 us per call."""
     import numpy as np
-    arrays = tuple((i, np.dtype(s[0]), s[1], s[2]) for i, s in enumerate(spec) if s is not None and s[0] != "scalar")
-    ints = tuple(i for i, s in enumerate(spec) if s is not None and s[0] == "scalar" and "int" in s[1])
-    bools = tuple(i for i, s in enumerate(spec) if s is not None and s[0] == "scalar" and s[1] == "bool")
+    arrays = tuple((i, np.dtype(s[0]), s[1], s[2]) for i, s in enumerate(spec) if s[0] != "scalar")
+    ints = tuple(i for i, s in enumerate(spec) if s[0] == "scalar" and "int" in s[1])
+    bools = tuple(i for i, s in enumerate(spec) if s[0] == "scalar" and s[1] == "bool")
     nargs = len(spec)
 
     def wrong(i, a, expected):

@@ -767,8 +767,7 @@ class _OutputRows:
         B = sp.vstack([system.ballast_lateral.tocsr()[order][:, cols],
                        system.ballast_vertical.tocsr()[order][:, cols]], format="csr")
         B.sort_indices()
-        self.B = B
-        # the kernel's index types (int32) whatever scipy chose for B
+        # B as the kernel takes it (int32 indices, whatever scipy chose)
         self.B_csr = (np.ascontiguousarray(B.indptr, dtype=np.int32), np.ascontiguousarray(B.indices, dtype=np.int32),
                       np.ascontiguousarray(B.data, dtype=float))
         self.S = np.ascontiguousarray(np.vstack([system.ballast_lateral_support[order],
