@@ -163,3 +163,16 @@ def test_integer_element_length_steps_as_a_float_one():
             st.step(*[rng.normal(size=3) * np.array([0.0, 0.3, 0.5]) for _ in range(3)])
         states.append((st.d, st.qf))
     assert np.array_equal(states[0][0], states[1][0]) and np.array_equal(states[0][1], states[1][1])
+
+
+@pytest.mark.parametrize("variable, value", [("VRBI_KERNELS", "numba"), ("VRBI_KERNEL_CHECK", "yes")])
+def test_a_mistyped_kernel_setting_is_an_error(variable, value):
+    """A value of VRBI_KERNELS (auto, jit) or VRBI_KERNEL_CHECK (1, 0) the engine does not know
+    stops the command before any work with an error naming the variable and the values it
+    takes, instead of being ignored."""
+    out = subprocess.run([sys.executable, "-m", "vrbi_ros.cli.main", "simulate", "moving_train", "--duration", "0.1",
+                          "--json"], env=dict(os.environ, **{variable: value}), capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode != 0 and out.stdout == ""
+    allowed = "auto, jit" if variable == "VRBI_KERNELS" else "1, 0"
+    assert f"{variable}={value!r}: expected one of {allowed}" in out.stderr, out.stderr

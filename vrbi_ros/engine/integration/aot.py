@@ -23,6 +23,9 @@ argument types the engine passes (the types :func:`.kernels.compile_all` calls t
 side file lists them, and every call is checked against that list first (:func:`checked`, about
 1.7 us per call, ~2 % of a coupled step): a mismatch raises ``TypeError`` naming the kernel and
 the argument.  ``VRBI_KERNEL_CHECK=0`` switches the check off.
+
+The two settings, ``VRBI_KERNELS`` (``auto``, the default, or ``jit``) and ``VRBI_KERNEL_CHECK``
+(``1``, the default, or ``0``), take only those values: another is an error naming the variable.
 """
 
 from __future__ import annotations
@@ -122,9 +125,21 @@ def build(out_dir: Path | None = None) -> Path:
     return target
 
 
+def setting(name: str, allowed: tuple, default: str) -> str:
+    """The environment variable ``name`` (lower case; ``default`` if unset or empty), one of
+    ``allowed``: anything else is a ValueError naming the variable (a typo is not ignored)."""
+    value = os.environ.get(name, "").strip().lower()
+    if not value:
+        return default
+    if value not in allowed:
+        raise ValueError(f"{name}={os.environ[name]!r}: expected one of {', '.join(allowed)}")
+    return value
+
+
 def load():
-    """(module, argument specs) of the built module matching this source, or None."""
-    if os.environ.get("VRBI_KERNELS", "").lower() == "jit":
+    """(module, argument specs) of the built module matching this source, or None (also with
+    ``VRBI_KERNELS=jit``; ``auto``, the default, takes the module when there is one)."""
+    if setting("VRBI_KERNELS", ("auto", "jit"), "auto") == "jit":
         return None
     import importlib
     try:

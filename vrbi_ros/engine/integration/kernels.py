@@ -17,7 +17,6 @@ is compiled for.
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -25,6 +24,7 @@ import numpy as np
 from . import aot as _aot
 
 _BUILT = _aot.load()
+_CHECK = _aot.setting("VRBI_KERNEL_CHECK", ("1", "0"), "1") == "1"   # calls of a built module checked (aot.checked)
 if _BUILT is None:
     from numba import njit
     #: which compiled code runs the kernels: "aot" (the built module) or "jit" (Numba at first use)
@@ -537,7 +537,6 @@ def compile_all() -> float:
 
 if _BUILT is not None:                      # the built module's kernels replace the Python functions
     _module, _specs = _BUILT
-    _check = os.environ.get("VRBI_KERNEL_CHECK", "1") != "0"      # checked unless switched off (aot.checked)
     for _name in _specs:                    # every public kernel (the build takes them all)
-        globals()[_name] = (_aot.checked(_name, getattr(_module, _name), _specs[_name]) if _check
+        globals()[_name] = (_aot.checked(_name, getattr(_module, _name), _specs[_name]) if _CHECK
                             else getattr(_module, _name))
