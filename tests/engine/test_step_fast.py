@@ -94,6 +94,37 @@ def test_interface_matrix_equals_its_definition(system, car):
     assert np.abs(S - S_ref).max() <= 1e-12 * np.abs(S_ref - np.eye(N.shape[0])).max()
 
 
+def test_shared_inverse_blocks_equal_their_definition(car):
+    """Exact answer: every element's stored blocks (the set ``rep`` names, shared by the
+    elements whose blocks are bit for bit the same) equal K_bar^-1 among its contact DOFs and
+    those of its partners within the band, from a direct sparse solve of K_bar with unit
+    vectors, to 1e-12 of the largest entry (entries below the negligible size are stored as
+    zeros); and the uniform stretch of an approach of 150 m does share sets."""
+    system = TrackBridgeSystem(load_track_bridge_config(), track_a_before=150.0, track_a_after=40.0)
+    st = train_stepper(system, car, k=1, x0=(-125.0, -100.0, -75.0))
+    inv, part = st.inverse, st.inverse.part(())
+    e0, e1 = inv.elements
+    el = st.line.element_contact_dofs[e0:e1 + 1]
+    n_el, band = el.shape[0], inv.band
+    assert inv.rep.shape == (n_el,) and inv.blocks.shape[:2] == (2 * band + 2, np.unique(inv.rep).size)
+    assert inv.blocks.shape[1] < n_el - 20
+    dofs = np.unique(el[el >= 0])
+    cols = part.index[dofs]
+    E = sp.csc_matrix((np.ones(dofs.size), (cols, np.arange(dofs.size))), shape=(part.n, dofs.size))
+    G = spla.spsolve(part._A.tocsc(), E).toarray()[cols]
+    scale = np.abs(G).max()
+    loc = np.searchsorted(dofs, np.where(el >= 0, el, dofs[0]))
+    for e in range(n_el):
+        for delta in range(-band, band + 1):
+            expected = np.zeros((10, 10))
+            if 0 <= e + delta < n_el:
+                live = (el[e] >= 0)[:, None] & (el[e + delta] >= 0)[None, :]
+                expected = np.where(live, G[loc[e][:, None], loc[e + delta][None, :]], 0.0)
+            stored = inv.blocks[band + delta, inv.rep[e]]
+            assert np.abs(stored - expected).max() <= 1e-12 * scale, (e, delta)
+        assert not inv.blocks[2 * band + 1, inv.rep[e]].any()           # the zero blocks of pairs out of the band
+
+
 def test_window_correction_equals_a_full_solve(system, car):
     """Exact answer (block elimination): K_bar^-1 of a load on a window of rows, from the Schur
     complement on the window and the coupling Phi to the rows outside, equals a solve with

@@ -200,10 +200,15 @@ class StructureInverse:
     ``line`` between x_range [m].
 
     The inverse is kept in a band of element pairs up to :attr:`band` elements apart:
-    ``blocks[band + delta, e] = K_bar^-1[dofs(e), dofs(e + delta)]`` (10 x 10, elements
-    counted from the first covered one; ordered by delta first, so that the blocks a
-    moving train needs next lie next to those it needs now), with extra zero blocks at
-    ``delta = band + 1`` for the pairs out of the band.  :attr:`band` is the largest
+    ``blocks[band + delta, rep[e]] = K_bar^-1[dofs(e), dofs(e + delta)]`` (10 x 10, elements
+    e counted from the first covered one), with extra zero blocks at ``delta = band + 1``
+    for the pairs out of the band.  Elements whose blocks are bit for bit the same share
+    one stored set (:attr:`rep`: which one holds each element's): on a uniform stretch of
+    track far from its ends and from the bridge every element sees the same K_bar^-1 to the
+    last bit (the factor of a banded Toeplitz stretch repeats itself, and the entries the
+    ends would change are below the negligible size), so the 890 elements of the default
+    moving train's line store 170 sets (10.9 MB instead of 57 MB), and a train on such a
+    stretch reads the same few blocks however far it moves.  :attr:`band` is the largest
     distance of an element pair with an entry above ``NEGLIGIBLE`` times the largest
     entry (:attr:`significant`): farther pairs contribute nothing at double precision
     (the rails' dynamic influence dies out within tens of metres on the roadbed and across
@@ -228,7 +233,7 @@ class StructureInverse:
         self.n_inputs = F_a.shape[1]
         self.loads = tuple(frozenset(self._labels[loaded[:, j]].tolist()) for j in range(3))
         self._parts = {}
-        self.band, self.blocks, self.significant = self._invert(self.part(()), el)
+        self.band, self.rep, self.blocks, self.significant = self._invert(self.part(()), el)
 
     def covers(self, x_lo: float, x_hi: float) -> bool:
         e_lo, _ = self.line.locate(x_lo)
@@ -243,11 +248,12 @@ class StructureInverse:
             self._parts[comps] = StructurePart(self.system, comps, self._labels, self.coef)
         return self._parts[comps]
 
-    def _invert(self, part: StructurePart, el: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    def _invert(self, part: StructurePart, el: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         """K_bar^-1 among the contact DOFs of the covered elements ``el`` (n_el, 10), then
         the band of element-pair blocks that holds every non-negligible entry.  Returns the
-        band, the blocks (2 band + 2, n_el, 10, 10) and which of them hold an entry above the
-        negligible size (2 band + 2, n_el)."""
+        band, the stored set of each element (n_el,) int64, the distinct sets of blocks
+        (2 band + 2, n_rep, 10, 10) and which of them hold an entry above the negligible
+        size (2 band + 2, n_rep)."""
         dofs = np.unique(el[el >= 0])
         cols = part.index[dofs]
         G = np.empty((dofs.size, dofs.size))
@@ -271,7 +277,13 @@ class StructureInverse:
             blk = G[loc[e][:, :, None], loc[e + delta][:, None, :]]
             blocks[band + delta, e] = blk * (live[e][:, :, None] & live[e + delta][:, None, :])
         blocks[np.abs(blocks) <= tol] = 0.0              # negligible entries (and the solve's round-off noise)
-        return band, blocks, blocks.any(axis=(2, 3))
+        # elements with bit-identical blocks share one stored set (the first of them)
+        first, rep = {}, np.empty(n_el, dtype=np.int64)
+        for e in range(n_el):
+            rep[e] = first.setdefault(blocks[:, e].tobytes(), len(first))
+        keep = np.unique(rep, return_index=True)[1]
+        blocks = np.ascontiguousarray(blocks[:, keep])
+        return band, rep, blocks, blocks.any(axis=(2, 3))
 
 
 @dataclass
@@ -548,14 +560,14 @@ class CoupledStepper:
         slot, coupled = np.empty((nW, nW), dtype=np.int64), np.empty((nW, C), dtype=bool)
         # K_bar^-1[DOFs of wheel j, DOFs of wheel i] = blocks[band + e_i - e_j, e_j] (slot: band + e_i - e_j)
         all_live, unique = kernels.pattern_rows(e, self._ecd, part.index, int(inv.elements[0]), int(inv.band),
-                                                inv.significant, rows, live, slot, coupled)
+                                                inv.rep, inv.significant, rows, live, slot, coupled)
         mask = None if all_live else live.reshape(C, nw, 1, 10).astype(float)
         ckey = coupled.tobytes()
         if ckey != self._coupling_key:
             self._coupling, self._coupling_key = self._couple(coupled), ckey
         cp = self._coupling
         block = np.empty(cp.pairs.shape, dtype=np.int64)                        # (j, slot w) into the blocks
-        kernels.pattern_blocks(e, int(inv.elements[0]), int(inv.band), inv.significant.shape[1], slot,
+        kernels.pattern_blocks(e, int(inv.elements[0]), int(inv.band), inv.rep, inv.significant.shape[1], slot,
                                cp.pairs, cp.padding, block)
         window = self._pattern_cache.window if self._pattern_key is not None else None
         first, last = (rows.min(), rows.max()) if mask is None else (rows[live].min(), rows[live].max())

@@ -273,12 +273,13 @@ def finish_step(d, rows, R, nk, Vbar_inv, VD, rf, hQ, Nh, a0, a1, s, Q, qw):
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
-def pattern_rows(e, ecd, index, e0, band, significant, rows, live, slot, coupled):
+def pattern_rows(e, ecd, index, e0, band, rep, significant, rows, live, slot, coupled):
     """The element pattern of wheel elements e (C, nw) (``CoupledStepper._pattern``): rows
     (C nw 10,) the part's rows ``index[ecd[e]]`` of every wheel's contact DOFs (0 where fixed,
     live False); slot (C nw, C nw) = e_i - e_j + band for the wheel pairs (j, i) within the
     inverse's band, else 2 band + 1 (the zero blocks); coupled (C nw, C) whether a wheel of
-    vehicle v holds a significant block with wheel j (significant[slot, e_j - e0]).  Returns
+    vehicle v holds a significant block with wheel j (significant[slot, rep[e_j - e0]], rep: the
+    element whose stored blocks are those of each element).  Returns
     (every DOF free, no two wheels share a node: their elements differ by 2 or more)."""
     C, nw = e.shape
     nW = C * nw
@@ -305,6 +306,7 @@ def pattern_rows(e, ecd, index, e0, band, significant, rows, live, slot, coupled
     zero = 2 * band + 1
     for j in range(nW):
         ej = e[j // nw, j % nw] - e0
+        rj = rep[ej]
         for v in range(C):
             any_ = False
             for w in range(nw):
@@ -312,24 +314,25 @@ def pattern_rows(e, ecd, index, e0, band, significant, rows, live, slot, coupled
                 delta = e[v, w] - e0 - ej
                 sl = delta + band if -band <= delta <= band else zero
                 slot[j, i] = sl
-                if significant[sl, ej]:
+                if significant[sl, rj]:
                     any_ = True
             coupled[j, v] = any_
     return all_live, unique
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
-def pattern_blocks(e, e0, band, n_el, slot, pairs, padding, block):
-    """block (C nw, P) = (2 band + 1 if padding else slot.flat[pairs]) n_el + e_j - e0: the
-    inverse's (flat) block of every coupled wheel pair (``CoupledStepper._pattern``)."""
+def pattern_blocks(e, e0, band, rep, n_rep, slot, pairs, padding, block):
+    """block (C nw, P) = (2 band + 1 if padding else slot.flat[pairs]) n_rep + rep[e_j - e0]:
+    the inverse's (flat) block of every coupled wheel pair (``CoupledStepper._pattern``; rep:
+    which of the n_rep stored elements holds each element's blocks)."""
     nw = e.shape[1]
     nW = slot.shape[0]
     for j in range(block.shape[0]):
-        ej = e[j // nw, j % nw] - e0
+        rj = rep[e[j // nw, j % nw] - e0]
         for s in range(block.shape[1]):
             p = pairs[j, s]
             d = 2 * band + 1 if padding[j, s] else slot[p // nW, p % nW]
-            block[j, s] = d * n_el + ej
+            block[j, s] = d * n_rep + rj
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
@@ -522,10 +525,12 @@ def compile_all() -> float:
     contact_forces(Q, np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1, 1)), ix, ix, 1.0, 1.0,
                    np.zeros((2, 1)), np.zeros((2, 1)), np.zeros((2, 1)), np.zeros(1), np.ones(1), np.zeros((1, 1, 1)))
     e2 = np.zeros((1, 1), dtype=np.int64)
-    pattern_rows(e2, np.zeros((1, 10), dtype=np.int64), np.zeros(1, dtype=np.int64), 0, 0, np.zeros((2, 1), dtype=np.bool_),
+    pattern_rows(e2, np.zeros((1, 10), dtype=np.int64), np.zeros(1, dtype=np.int64), 0, 0, i64,
+                 np.zeros((2, 1), dtype=np.bool_),
                  np.zeros(10, dtype=np.int64), np.zeros(10, dtype=np.bool_), np.zeros((1, 1), dtype=np.int64),
                  np.zeros((1, 1), dtype=np.bool_))
-    pattern_blocks(e2, 0, 0, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_), e2.copy())
+    pattern_blocks(e2, 0, 0, i64, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_),
+                   e2.copy())
     gather_blocks(np.zeros((1, 10, 10)), np.zeros(1, dtype=np.bool_), e2, e2, np.zeros((1, 10, 10)), True)
     i32 = np.zeros(2, dtype=np.int32)
     bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(8, dtype=np.int64), i32, i32[:1], np.zeros(1),

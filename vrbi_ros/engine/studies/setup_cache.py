@@ -19,7 +19,7 @@ bridge [m] as given to the system (``repr``, exact); the track of the line (A); 
 ``repr(dt)`` and Newmark's beta and gamma.
 
 Files, under :func:`cache_dir` / ``setup``: ``<key>.npz`` (a JSON manifest and every array
-but the inverse blocks), ``<key>.blocks.npy`` (the blocks, about 57 MB for the default moving
+but the inverse blocks), ``<key>.blocks.npy`` (the blocks, about 11 MB for the default moving
 train's mesh, memory-mapped when read: the pages are shared between processes) and
 ``<key>.windows.npz`` (the windows of the Woodbury correction,
 :class:`~vrbi_ros.engine.coupling.stepper.Window`, that runs on the mesh made: a train makes
@@ -36,8 +36,8 @@ in memory that a caller may have changed (``Simulation._structure``).
 
 Bounded: after each write, the oldest entries (by last use: a hit touches its files) are
 removed until the ``setup`` directory holds at most ``VRBI_CACHE_MAX_MB`` megabytes (default
-1024, a dozen entries of the default moving train's mesh: 57 MB of blocks, 15 MB of the
-rest, 9 MB of windows); the entry just written is kept.
+1024, two dozen entries of the default moving train's mesh: 11 MB of blocks, 15 MB of the
+rest, 13 MB of windows); the entry just written is kept.
 
 Beside the entries, ``small/`` holds a few small arrays computed with libraries that take long
 to import (:func:`remembered`: the safety filter's Butterworth coefficients, so that a cached
