@@ -79,19 +79,35 @@ def test_superposition_equals_separate_run():
     assert np.abs(Hp - single.lateral_force).max() < 1e-9 * scale
 
 
-def test_step_by_step_equals_batch():
-    """Exact answer: stepping with the scenario's own ground samples reproduces run() bit for bit."""
-    sc = load_scenario("moving_train").with_overrides(cars=1, duration_s=0.3)
+@pytest.mark.parametrize("excitation", ["uniform", "wave-passage"])
+def test_step_by_step_equals_batch(excitation):
+    """Exact answer: stepping with the scenario's own ground samples reproduces run() bit for
+    bit, every result it stores (run() writes them straight into its arrays, step() returns
+    them as a StepResult), on the bridge under a uniform and a zoned ground motion."""
+    over = {} if excitation == "uniform" else {"excitation": {"model": "wave-passage", "apparent_velocity_m_s": 500.0}}
+    sc = load_scenario("moving_train").with_overrides(cars=2, duration_s=0.4, lead_in_s=0.1,
+                                                      direction="bidirectional", **over)
     batch = Simulation(sc).run()
     sim = Simulation(sc)
-    V = [sim.initial_result().vertical_force]
-    H = [sim.initial_result().lateral_force]
-    for i in range(1, sim.n_steps + 1):
-        r = sim.step(sim.ground_sample(i))
-        V.append(r.vertical_force)
-        H.append(r.lateral_force)
-    np.testing.assert_array_equal(np.array(V), batch.vertical_force)
-    np.testing.assert_array_equal(np.array(H), batch.lateral_force)
+    steps = [sim.initial_result()] + [sim.step(sim.ground_sample(i) if excitation == "uniform" else None)
+                                      for i in range(1, sim.n_steps + 1)]
+    got = {
+        "vertical_force": [r.vertical_force for r in steps], "lateral_force": [r.lateral_force for r in steps],
+        "filtered_vertical_force": [r.filtered_vertical_force for r in steps],
+        "filtered_lateral_force": [r.filtered_lateral_force for r in steps],
+        "yq": [r.yq for r in steps], "syq": [np.where(np.isfinite(r.syq), r.syq, np.nan) for r in steps],
+        "level": [r.level for r in steps], "wheelset_x": [r.wheelset_x for r in steps],
+        "midspan_displacement": [[*r.bridge.midspan_displacement, r.bridge.midspan_torsion] for r in steps],
+        "midspan_acceleration": [[*r.bridge.midspan_acceleration, r.bridge.midspan_torsion_acceleration]
+                                 for r in steps],
+        "ballast_lateral": [r.bridge.ballast_lateral for r in steps],
+        "ballast_vertical": [r.bridge.ballast_vertical for r in steps],
+        "abutment_kink": [r.bridge.abutment_kink for r in steps],
+        "ballast_by_region": [r.bridge.ballast_by_region for r in steps],
+    }
+    for name, values in got.items():
+        np.testing.assert_array_equal(np.array(values), getattr(batch, name), err_msg=name)
+    assert np.abs(batch.midspan_acceleration).max() > 0 and np.abs(batch.abutment_kink).max() > 0
 
 
 def test_convergence_in_time_step_and_element_length(tmp_path):

@@ -571,12 +571,22 @@ class Simulation:
             energy = np.zeros((n, len(ENERGY_TERMS)))
             energy[0] = list(self.energy.start(self.system.seismic_force(
                 *(g.reshape(-1) for g in self.zone_sample(0)))).values())
+        record = self._recorder(out)
         for i in range(1, n):
-            self._store(out, i, self.step())
+            if record is None:
+                self._store(out, i, self.step())
+            else:
+                acc, vel, disp = self._advance()
+                if self.energy is not None:
+                    self.energy.update(self.system.seismic_force(*(np.asarray(g, dtype=float).reshape(-1)
+                                                                   for g in (acc, vel, disp))))
+                record(i, acc, disp)
             if energy is not None:
                 energy[i] = list(self.energy.values().values())
             if progress is not None:
                 progress(i, n - 1)
+        if record is not None:                            # as _store: an unloaded wheel's inf as NaN
+            out["syq"][1:][~np.isfinite(out["syq"][1:])] = np.nan
         t1 = _time.perf_counter()
         result = RunResult(np.arange(n) * self.dt, out["V"], out["H"], out["x"], out["yq"], out["syq"],
                            out["lvl"].astype(np.int8), out["md"], out["ma"], out["bl"], out["bv"], out["g"],
@@ -588,6 +598,53 @@ class Simulation:
         result.wall_time_s = result.setup_s + result.stepping_s + result.post_s
         result.summary.update(wall_time_s=result.wall_time_s, post_s=result.post_s)
         return result
+
+    def _recorder(self, out):
+        """A function ``record(i, acc, disp)`` that writes step i's results of the current state
+        into the run's arrays ``out`` as ``_store(out, i, _result(acc, disp))`` does, with the
+        same kernels in the same order (bit-identical), straight into the arrays' rows with no
+        intermediate objects (but syq's inf, which :meth:`run` turns into NaN at the end); or None
+        where :meth:`_result`'s general path is needed (superposition columns, the force filter
+        off, a system without the output rows)."""
+        if self.columns != "single" or not self.force_filter.enabled or self._output_rows() is None:
+            return None
+        st, car, f, sys_ = self.stepper, self.car, self.force_filter, self.system
+        a0, a1 = st.coef.a[:2]
+        C = st.n_vehicles
+        F = np.empty((st.k, C, car._weight_forces.size))
+        free = np.ascontiguousarray(st.free, dtype=np.int64)
+        cdofs = np.ascontiguousarray(st.cdofs, dtype=np.int64)
+        gravity = np.ascontiguousarray(st.gravity, dtype=float)
+        ns = f.sos.shape[0]
+        level = np.empty(f.V0.shape[:-1], dtype=int)
+        jump = np.empty(f.V0.shape[:-1], dtype=bool)
+        V, H, Vf, Hf, yq, syq = (out[k] for k in ("V", "H", "Vf", "Hf", "yq", "syq"))
+        md, ma, kink, reg = out["md"], out["ma"], out["kink"], out["reg"]
+
+        def record(i: int, acc, disp) -> None:
+            rows = self._output_rows()                      # (rebuilt when the stepped part changes)
+            if rows is None:
+                self._store(out, i, self._result(acc, disp))
+                return
+            qw = [np.ascontiguousarray(x) for x in st._qw]
+            kernels.contact_forces(st._Q, *qw, free, cdofs, a0, a1, *car._force_maps, car._weight_forces, gravity, F)
+            Fc = F[0].reshape(C, 2, 4, 2)
+            V[i], H[i] = Fc[:, 0], Fc[:, 1]
+            if not kernels.filter_yq(f.sos, V[i].reshape(-1), H[i].reshape(-1), f.V0.reshape(-1), f.H0.reshape(-1),
+                                     f._zv.reshape(ns, 2, -1), f._zh.reshape(ns, 2, -1), Vf[i].reshape(-1),
+                                     Hf[i].reshape(-1), yq[i].reshape(-1), level.reshape(-1), syq[i].reshape(-1),
+                                     jump.reshape(-1), safety.YQ_SAFE_LIMIT, safety.YQ_DERAILMENT_LIMIT):
+                safety.wheelset_yq(Vf[i], Hf[i])                # raises: the forces are not finite
+            out["lvl"][i] = level
+            m_d, m_a, lat_max, ver_max, regions, k_ = rows.outputs(st, disp)
+            md[i] = m_d
+            ma[i, :3] = m_a[:3] + sys_.midspan_quasi_static(acc)
+            ma[i, 3] = m_a[3]
+            out["bl"][i], out["bv"][i] = lat_max, ver_max
+            kink[i], reg[i] = k_, regions
+            out["x"][i] = st.wheel_x(st.t)
+
+        return record
 
     def _store(self, out, i, r: StepResult) -> None:
         out["V"][i], out["H"][i], out["x"][i] = r.vertical_force, r.lateral_force, r.wheelset_x
