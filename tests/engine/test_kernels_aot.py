@@ -121,10 +121,10 @@ def test_checked_kernel_names_the_wrong_argument():
 
 def test_engine_kernels_are_checked_in_the_tests():
     """The test session checks every call of the built kernels (conftest sets VRBI_KERNEL_CHECK=1):
-    an int64 index array where the substitution was compiled for int32 raises, not crashes."""
+    an int64 index array where the substitution was compiled for uint32 raises, not crashes."""
     if kernels.BACKEND != "aot":
         pytest.skip("Numba's just-in-time kernels compile for whatever types they get")
-    ptr, idx, val = np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int32), np.zeros(0)
+    ptr, idx, val = np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.uint32), np.zeros(0)
     with pytest.raises(TypeError, match="kernel cholesky_solve: argument 0 is"):
         kernels.cholesky_solve(ptr, idx, val, ptr, idx, val, np.ones(1), np.ones((1, 1)), np.empty((1, 1)))
 

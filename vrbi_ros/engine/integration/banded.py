@@ -95,7 +95,10 @@ class BandedSPDSolver:
 
     def _sparse_factor(self) -> tuple:
         """The factor U (A = U^T U) without its negligible entries: CSR of its strict lower
-        transpose and strict upper part, and 1 / diag(U)."""
+        transpose and strict upper part (unsigned 32-bit indices: a compiled loop indexing
+        with signed integers checks every index for Python's negative wrap-around, which made
+        the substitution take 55 us instead of 30 on the default train's 4859 rows), and 1 /
+        diag(U)."""
         f = self._factor
         u = f.shape[0] - 1
         scale = np.sqrt(self._A.diagonal())
@@ -106,5 +109,5 @@ class BandedSPDSolver:
         out = []
         for m in (lower, upper):
             m.sort_indices()
-            out += [m.indptr.astype(np.int32), m.indices.astype(np.int32), np.ascontiguousarray(m.data)]
+            out += [m.indptr.astype(np.uint32), m.indices.astype(np.uint32), np.ascontiguousarray(m.data)]
         return tuple(out) + (1.0 / f[u],)

@@ -503,7 +503,7 @@ def bridge_outputs(state, n, a0, mid_pos, mid_rows, kink_rows, indptr, indices, 
 def compile_all() -> float:
     """Compile (or load from the cache) every kernel on tiny inputs; returns the seconds taken."""
     t0 = time.perf_counter()
-    ptr, idx, val = np.zeros(2, dtype=np.int32), np.zeros(0, dtype=np.int32), np.zeros(0)
+    ptr, idx, val = np.zeros(2, dtype=np.uint32), np.zeros(0, dtype=np.uint32), np.zeros(0)
     cholesky_solve(ptr, idx, val, ptr, idx, val, np.ones(1), np.ones((1, 1)), np.empty((1, 1)))
     # the coupled step's kernels, with the argument types the step passes (one vehicle, one wheel)
     i64 = np.zeros(1, dtype=np.int64)
