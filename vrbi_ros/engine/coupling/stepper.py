@@ -435,6 +435,7 @@ class CoupledStepper:
         rf = np.hstack([Z((nf, nc)), self.Cfw, Z((nf, nc)), self.Mff, self.Cff])
         p = np.hstack([self.Mww, self.Cww, 2 * s * self.Mww, Z((nc, nf)), self.Cwf])
         self._R_hist = np.vstack([rf, p - BV @ rf])
+        self._R_hist_T = np.ascontiguousarray(self._R_hist.T)                      # (as the step's kernel takes it)
         self._g_hist = np.concatenate([self.gf, self.gw - BV @ self.gf])[:, None] * self.gravity[None, :]
         # q_f = V_bar^-1 (r_f - D d) with D d = (K_fw + a1 C_fw) N d + v C_fw N' d
         self._VD = self.Vbar_inv @ np.hstack([self.Kfw + a1 * self.Cfw, s * self.Cfw])
@@ -673,7 +674,7 @@ class CoupledStepper:
         B[3 * n:] = ground.reshape(-1, k)
         r = part.history @ B[n:]                                             # r_s (n, k)
         hQ, Nh, rf = ws["hQ"], ws["Nh"], ws["rf"]
-        kernels.vehicle_rhs(self._next_history, Q, hQ, B, n, pat.rows, R, nk, self._R_hist, self._g_hist, r, Nh, rf)
+        kernels.vehicle_rhs(self._next_history, Q, hQ, B, n, pat.rows, R, nk, self._R_hist_T, self._g_hist, r, Nh, rf)
         z = part.solve(r, out=B[:n])                                         # written as the new state d
         W = self._w_rows(R)                                                   # (C, nw 10, nc)
         Wz = W.swapaxes(1, 2) @ z[pat.rows].reshape(C, nw * 10, k)           # W^T z

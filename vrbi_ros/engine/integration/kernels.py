@@ -141,16 +141,18 @@ def wheel_rows(x0, offsets, st, start, h, xnodes, P, e, R):
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
-def vehicle_rhs(nh, Q, hQ, B, n, rows, R, nk, R_hist, g_hist, r, Nh, rf):
+def vehicle_rhs(nh, Q, hQ, B, n, rows, R, nk, R_hist_T, g_hist, r, Nh, rf):
     """The vehicles' part of a step's right-hand side.  hQ (2, C, nf, k) = nh Q (the free DOFs'
     next history); Nh (C, 3 nc, k) = [N h_a; N h_v; N' h_v] at the contact points (h_a, h_v at
-    B[n:2 n], B[2 n:3 n]); [r_f; y_rhs] = R_hist [Nh; h_af; h_vf] + g_hist, r_f into rf
+    B[n:2 n], B[2 n:3 n]); [r_f; y_rhs] = R_hist [Nh; h_af; h_vf] + g_hist (R_hist given
+    transposed; each row's sum in ascending order of its terms, all rows at once), r_f into rf
     (C, nf, k); r[rows] += N^T y_rhs (the wheels' nodal forces, added wheel by wheel)."""
     C, nw = R.shape[0], R.shape[1]
     nf, k = Q.shape[2], Q.shape[3]
     nc = nw * nk
     X = np.empty(3 * nc + 2 * nf)
     y = np.empty(nc)
+    acc = np.empty(nf + nc)
     for c in range(C):
         for col in range(k):
             for f in range(nf):
@@ -178,14 +180,15 @@ def vehicle_rhs(nh, Q, hQ, B, n, rows, R, nk, R_hist, g_hist, r, Nh, rf):
                 X[3 * nc + f] = hQ[0, c, f, col]
                 X[3 * nc + nf + f] = hQ[1, c, f, col]
             for i in range(nf + nc):
-                a = 0.0
-                for j in range(X.shape[0]):
-                    a += R_hist[i, j] * X[j]
-                a += g_hist[i, col]
-                if i < nf:
-                    rf[c, i, col] = a
-                else:
-                    y[i - nf] = a
+                acc[i] = 0.0
+            for j in range(X.shape[0]):
+                x = X[j]
+                for i in range(nf + nc):
+                    acc[i] += R_hist_T[j, i] * x
+            for i in range(nf):
+                rf[c, i, col] = acc[i] + g_hist[i, col]
+            for i in range(nc):
+                y[i] = acc[nf + i] + g_hist[nf + i, col]
             for w in range(nw):
                 base = (c * nw + w) * 10
                 for b in range(10):
@@ -437,6 +440,9 @@ def contact_forces(Q, qw0, qw1, qw2, free, cdofs, a0, a1, Lq, Lv, La, wf, gravit
     q = np.empty(n)
     qd = np.empty(n)
     qdd = np.empty(n)
+    sq = np.empty(m)
+    sv = np.empty(m)
+    sa = np.empty(m)
     for col in range(k):
         for c in range(C):
             for f in range(nf):
@@ -450,15 +456,18 @@ def contact_forces(Q, qw0, qw1, qw2, free, cdofs, a0, a1, Lq, Lv, La, wf, gravit
                 q[d] = qw0[c, i, col]
                 qd[d] = qw1[c, i, col]
                 qdd[d] = qw2[c, i, col]
+            for o in range(m):                      # each sum over d in ascending order, all outputs at once
+                sq[o] = 0.0
+                sv[o] = 0.0
+                sa[o] = 0.0
+            for d in range(n):
+                x, xd, xdd = q[d], qd[d], qdd[d]
+                for o in range(m):
+                    sq[o] += x * Lq[d, o]
+                    sv[o] += xd * Lv[d, o]
+                    sa[o] += xdd * La[d, o]
             for o in range(m):
-                sq = 0.0
-                sv = 0.0
-                sa = 0.0
-                for d in range(n):
-                    sq += q[d] * Lq[d, o]
-                    sv += qd[d] * Lv[d, o]
-                    sa += qdd[d] * La[d, o]
-                F[col, c, o] = sq + sv + sa + gravity[col] * wf[o]
+                F[col, c, o] = sq[o] + sv[o] + sa[o] + gravity[col] * wf[o]
 
 
 
@@ -512,7 +521,7 @@ def compile_all() -> float:
                np.zeros((1, 1), dtype=np.int64), np.zeros((1, 1, 30)))
     Q, hQ, Nh, rf = np.zeros((3, 1, 1, 1)), np.zeros((2, 1, 1, 1)), np.zeros((1, 3, 1)), np.zeros((1, 1, 1))
     rows = np.zeros(10, dtype=np.int64)
-    vehicle_rhs(np.zeros((2, 3)), Q, hQ, np.zeros((3, 1)), 1, rows, R, 1, np.zeros((2, 5)), np.zeros((2, 1)),
+    vehicle_rhs(np.zeros((2, 3)), Q, hQ, np.zeros((3, 1)), 1, rows, R, 1, np.zeros((5, 2)), np.zeros((2, 1)),
                 np.zeros((1, 1)), Nh, rf)
     scatter_wheels(np.zeros((1, 1)), rows, R, 1, np.zeros((1, 1)), 1.0)
     window_correct(np.zeros((1, 1)), 0, np.zeros((1, 1)), i64, np.zeros((1, 1)), np.zeros(1, dtype=np.int32))
