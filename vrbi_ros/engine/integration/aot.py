@@ -20,9 +20,9 @@ checking them (an int64 array where int32 is expected is read as garbage, or cra
 process; an integer track coordinate given through the Python API made a coupled run fail
 with a "singular" interface matrix).  Each kernel is therefore compiled for exactly the
 argument types the engine passes (the types :func:`.kernels.compile_all` calls them with), a
-side file lists them, and every call is checked against that list first (:func:`checked`, about
-1.7 us per call, ~2 % of a coupled step): a mismatch raises ``TypeError`` naming the kernel and
-the argument.  ``VRBI_KERNEL_CHECK=0`` switches the check off.
+side file lists them, and every call is checked against that list first (:func:`checked`, 0.5
+us for a kernel of 4 arrays, about 1 % of a coupled step): a mismatch raises ``TypeError``
+naming the kernel and the argument.  ``VRBI_KERNEL_CHECK=0`` switches the check off.
 
 The two settings, ``VRBI_KERNELS`` (``auto``, the default, or ``jit``) and ``VRBI_KERNEL_CHECK``
 (``1``, the default, or ``0``), take only those values: another is an error naming the variable.
@@ -161,12 +161,31 @@ def checked(name: str, fn, spec: list):
     """``fn`` with its arguments checked against ``spec`` first (arrays: dtype, dimensions and,
     for a C or F layout, contiguity; integer and boolean scalars: their kind): a call that does
     not match raises TypeError naming the kernel and the argument instead of reaching compiled
-    code that would read its memory as something else.  About 1-3 us per call."""
+    code that would read its memory as something else.  The check is one generated function
+    per kernel, its tests written out argument by argument (about 0.1 us per array; a loop over
+    the specification cost about twice as much)."""
     import numpy as np
-    arrays = tuple((i, np.dtype(s[0]), s[1], s[2]) for i, s in enumerate(spec) if s[0] != "scalar")
-    ints = tuple(i for i, s in enumerate(spec) if s[0] == "scalar" and "int" in s[1])
-    bools = tuple(i for i, s in enumerate(spec) if s[0] == "scalar" and s[1] == "bool")
-    nargs = len(spec)
+    lines, env = [], {"fn": fn, "np": np, "ndarray": np.ndarray, "wrong": None}
+    for i, s in enumerate(spec):
+        a = f"a{i}"
+        if s[0] != "scalar":
+            env[f"D{i}"] = np.dtype(s[0])
+            test = f"type({a}) is ndarray and ({a}.dtype is D{i} or {a}.dtype == D{i}) and {a}.ndim == {int(s[1])}"
+            if s[2] in ("C", "F"):
+                test += f" and {a}.flags.{'c' if s[2] == 'C' else 'f'}_contiguous"
+            if s[2] in ("C", "F"):
+                expected = f"{np.dtype(s[0])}, {int(s[1])}-d, {s[2]}"
+            else:
+                expected = f"{np.dtype(s[0])}, {int(s[1])}-d, A"
+            lines.append(f"    if not ({test}):\n        raise wrong({i}, {a}, {expected!r})")
+        elif "int" in s[1]:
+            lines.append(f"    if isinstance({a}, (bool, np.bool_)) or not isinstance({a}, (int, np.integer)):\n"
+                         f"        raise wrong({i}, {a}, 'an integer')")
+        elif s[1] == "bool":
+            lines.append(f"    if not isinstance({a}, (bool, np.bool_)):\n        raise wrong({i}, {a}, 'a bool')")
+    args = ", ".join(f"a{i}" for i in range(len(spec)))
+    params = ", ".join(f"a{i}=MISSING" for i in range(len(spec))) + ", *extra"
+    last = f"a{len(spec) - 1}" if spec else "MISSING"
 
     def wrong(i, a, expected):
         if isinstance(a, np.ndarray):
@@ -175,25 +194,19 @@ def checked(name: str, fn, spec: list):
             got = type(a).__name__
         return TypeError(f"kernel {name}: argument {i} is ({got}), compiled for ({expected})")
 
-    def call(*args):
-        if len(args) != nargs:
-            raise TypeError(f"kernel {name}: {len(args)} arguments, expected {nargs}")
-        for i, dtype, ndim, layout in arrays:
-            a = args[i]
-            if not (isinstance(a, np.ndarray) and (a.dtype is dtype or a.dtype == dtype) and a.ndim == ndim
-                    and (layout == "A" or (a.flags.c_contiguous if layout == "C" else a.flags.f_contiguous))):
-                raise wrong(i, a, f"{dtype}, {ndim}-d, {layout}")
-        for i in ints:
-            if isinstance(args[i], (bool, np.bool_)) or not isinstance(args[i], (int, np.integer)):
-                raise wrong(i, args[i], "an integer")
-        for i in bools:
-            if not isinstance(args[i], (bool, np.bool_)):
-                raise wrong(i, args[i], "a bool")
-        return fn(*args)
+    def arity(given):
+        count = sum(a is not MISSING for a in given)
+        return TypeError(f"kernel {name}: {count} arguments, expected {len(spec)}")
 
-    call.__name__ = call.__qualname__ = name
-    call.__doc__ = fn.__doc__
-    return call
+    MISSING = object()
+    env.update(wrong=wrong, arity=arity, MISSING=MISSING)
+    source = (f"def {name}({params}):\n"
+              f"    if extra or {last} is MISSING:\n        raise arity(({args}{',' if spec else ''}) + extra)\n"
+              + "".join(ln + "\n" for ln in lines) + f"    return fn({args})\n")
+    exec(compile(source, f"<checked kernel {name}>", "exec"), env)
+    direct = env[name]
+    direct.__doc__ = fn.__doc__
+    return direct
 
 
 def main(argv=None) -> int:
