@@ -83,7 +83,9 @@ def test_superposition_equals_separate_run():
 def test_step_by_step_equals_batch(excitation):
     """Exact answer: stepping with the scenario's own ground samples reproduces run() bit for
     bit, every result it stores (run() writes them straight into its arrays, step() returns
-    them as a StepResult), on the bridge under a uniform and a zoned ground motion."""
+    them as a StepResult), on the bridge under a uniform and a zoned ground motion; and so does
+    the general path of the results (the one superposition runs take, each result computed on
+    its own and stored from a StepResult)."""
     over = {} if excitation == "uniform" else {"excitation": {"model": "wave-passage", "apparent_velocity_m_s": 500.0}}
     sc = load_scenario("moving_train").with_overrides(cars=2, duration_s=0.4, lead_in_s=0.1,
                                                       direction="bidirectional", **over)
@@ -105,8 +107,12 @@ def test_step_by_step_equals_batch(excitation):
         "abutment_kink": [r.bridge.abutment_kink for r in steps],
         "ballast_by_region": [r.bridge.ballast_by_region for r in steps],
     }
+    general = Simulation(sc)
+    general._recorder = lambda out: None
+    general = general.run()
     for name, values in got.items():
         np.testing.assert_array_equal(np.array(values), getattr(batch, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(general, name), getattr(batch, name), err_msg=name)
     assert np.abs(batch.midspan_acceleration).max() > 0 and np.abs(batch.abutment_kink).max() > 0
 
 

@@ -438,7 +438,20 @@ class Simulation:
 
     def _result(self, acc, disp, *, initial: bool = False) -> StepResult:
         """Results of state column 0 (gravity + ground motion; gravity only in a
-        superposition run, whose column 0 carries no ground motion)."""
+        superposition run, whose column 0 carries no ground motion).  A step of a single-column
+        run with its force filter is written by :meth:`_recorder` into a one-row buffer, then
+        copied out; the rest takes the general path below (the same numbers)."""
+        if not initial:
+            if getattr(self, "_step_row", None) is None:
+                self._step_row = self._result_arrays(1)
+                self._step_record = self._recorder(self._step_row)
+            if self._step_record is not None:
+                self._step_record(0, acc, disp)
+                o = {k: v[0].copy() for k, v in self._step_row.items()}
+                bridge = BridgeSample(o["md"][:3], o["ma"][:3], float(o["md"][3]), float(o["ma"][3]), float(o["bl"]),
+                                      float(o["bv"]), o["kink"], o["reg"])
+                return StepResult(self.step_index, self.step_index * self.dt, o["V"], o["H"], o["x"], o["yq"],
+                                  o["syq"], o["lvl"], bridge, o["Vf"], o["Hf"])
         V, H = self.contact_forces()
         V0, H0 = V[0], H[0]
         if initial or not self.force_filter.enabled:
@@ -555,12 +568,7 @@ class Simulation:
     def run(self, progress=None) -> RunResult:
         """Run every remaining step; ``progress(i, n)`` is called after each step if given."""
         n = self.n_steps + 1
-        C = self.scenario.cars
-        out = {k: np.zeros(s) for k, s in (
-            ("V", (n, C, 4, 2)), ("H", (n, C, 4, 2)), ("x", (n, C, 4)), ("yq", (n, C, 4)),
-            ("syq", (n, C, 4, 2)), ("lvl", (n, C, 4)), ("md", (n, 4)), ("ma", (n, 4)),
-            ("bl", (n,)), ("bv", (n,)), ("g", (n, 3, 3)), ("Vf", (n, C, 4, 2)), ("Hf", (n, C, 4, 2)),
-            ("kink", (n, 2, 2)), ("reg", (n, len(REGIONS), 2)))}
+        out = self._result_arrays(n)
         t0 = _time.perf_counter()
         if self.step_index != 0:
             raise RuntimeError("run() starts from t = 0; this simulation has already been stepped")
@@ -598,6 +606,18 @@ class Simulation:
         result.wall_time_s = result.setup_s + result.stepping_s + result.post_s
         result.summary.update(wall_time_s=result.wall_time_s, post_s=result.post_s)
         return result
+
+    def _result_arrays(self, n: int) -> dict:
+        """The arrays of n steps' results (:meth:`_store`, :meth:`_recorder`), zeros; the levels
+        as integers."""
+        C = self.scenario.cars
+        out = {k: np.zeros(s) for k, s in (
+            ("V", (n, C, 4, 2)), ("H", (n, C, 4, 2)), ("x", (n, C, 4)), ("yq", (n, C, 4)),
+            ("syq", (n, C, 4, 2)), ("md", (n, 4)), ("ma", (n, 4)),
+            ("bl", (n,)), ("bv", (n,)), ("g", (n, 3, 3)), ("Vf", (n, C, 4, 2)), ("Hf", (n, C, 4, 2)),
+            ("kink", (n, 2, 2)), ("reg", (n, len(REGIONS), 2)))}
+        out["lvl"] = np.zeros((n, C, 4), dtype=int)
+        return out
 
     def _recorder(self, out):
         """A function ``record(i, acc, disp)`` that writes step i's results of the current state
