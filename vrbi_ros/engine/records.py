@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 import numpy as np
 import yaml
 
-from vrbi_ros.engine.config import ConfigError, from_mapping, param, read_yaml
+from vrbi_ros.engine.config import ConfigError, from_mapping, param, parse_yaml, read_yaml
 from vrbi_ros.engine.paths import config_dir
 
 if TYPE_CHECKING:  # motion imports this module; ProcessingConfig is imported where it is used
@@ -590,7 +590,7 @@ def _uniform_step(path: Path, t: np.ndarray, row_lines: list[int]) -> float:
 @functools.lru_cache(maxsize=4)
 def _registry_at(path: Path) -> types.MappingProxyType:
     try:
-        data = yaml.safe_load(path.read_text())
+        data = parse_yaml(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
         raise ConfigError(f"{path}: cannot read the record registry: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("records"), dict) or set(data) != {"records"}:
