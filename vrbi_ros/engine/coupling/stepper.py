@@ -172,7 +172,8 @@ class Window:
         n = A.shape[0]
         T = slice(t0, t1)
         sides = [s for s in (slice(0, t0), slice(t1, n)) if s.stop > s.start]
-        self.edge = np.unique(np.concatenate([sp.find(A[s, T])[1] for s in sides])).astype(np.int32)
+        # (unsigned: the compiled correction indexes with it without checks for negative wrap-around)
+        self.edge = np.unique(np.concatenate([sp.find(A[s, T])[1] for s in sides])).astype(np.uint32)
         phi, rows = [], []
         correction = np.zeros((self.edge.size, self.edge.size))
         for s in sides:

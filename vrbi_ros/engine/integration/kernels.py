@@ -524,7 +524,7 @@ def compile_all() -> float:
     vehicle_rhs(np.zeros((2, 3)), Q, hQ, np.zeros((3, 1)), 1, rows, R, 1, np.zeros((5, 2)), np.zeros((2, 1)),
                 np.zeros((1, 1)), Nh, rf)
     scatter_wheels(np.zeros((1, 1)), rows, R, 1, np.zeros((1, 1)), 1.0)
-    window_correct(np.zeros((1, 1)), 0, np.zeros((1, 1)), i64, np.zeros((1, 1)), np.zeros(1, dtype=np.int32))
+    window_correct(np.zeros((1, 1)), 0, np.zeros((1, 1)), i64, np.zeros((1, 1)), np.zeros(1, dtype=np.uint32))
     finish_step(np.zeros((1, 1)), rows, R, 1, np.zeros((1, 1)), np.zeros((1, 2)), rf, hQ, Nh, 1.0, 1.0, 0.0, Q,
                 np.zeros((3, 1, 1, 1)))
     z, f2 = np.zeros((1, 2, 2)), np.zeros(2)
@@ -541,8 +541,8 @@ def compile_all() -> float:
     pattern_blocks(e2, 0, 0, i64, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_),
                    e2.copy())
     gather_blocks(np.zeros((1, 10, 10)), np.zeros(1, dtype=np.bool_), e2, e2, np.zeros((1, 10, 10)), True)
-    i32 = np.zeros(2, dtype=np.int32)
-    bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(8, dtype=np.int64), i32, i32[:1], np.zeros(1),
+    u32 = np.zeros(2, dtype=np.uint32)
+    bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(8, dtype=np.int64), u32, u32[:1], np.zeros(1),
                    np.zeros(2), 1, np.zeros((1, 2), dtype=np.int64), np.zeros(4), np.zeros(4), np.zeros((2, 2)),
                    np.zeros((1, 2)))
     banded_assemble(np.zeros(1), i64, i64, np.zeros(2))

@@ -844,8 +844,8 @@ class _OutputRows:
         B = sp.vstack([system.ballast_lateral.tocsr()[order][:, cols],
                        system.ballast_vertical.tocsr()[order][:, cols]], format="csr")
         B.sort_indices()
-        # B as the kernel takes it (int32 indices, whatever scipy chose)
-        self.B_csr = (np.ascontiguousarray(B.indptr, dtype=np.int32), np.ascontiguousarray(B.indices, dtype=np.int32),
+        # B as the kernel takes it (unsigned 32-bit indices, whatever scipy chose: no wrap-around checks)
+        self.B_csr = (np.ascontiguousarray(B.indptr, dtype=np.uint32), np.ascontiguousarray(B.indices, dtype=np.uint32),
                       np.ascontiguousarray(B.data, dtype=float))
         self.S = np.ascontiguousarray(np.vstack([system.ballast_lateral_support[order],
                                                  system.ballast_vertical_support[order]]))
