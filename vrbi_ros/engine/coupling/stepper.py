@@ -474,6 +474,7 @@ class CoupledStepper:
             buffers[0, :3 * part.n] = full[:, part.dofs].reshape(3 * part.n, -1)
         self._part, self._buffers, self._current = part, buffers, 0
         self._lacking = np.flatnonzero([not self.inverse.loads[j] <= part.components for j in range(3)])
+        self._lacking_list = self._lacking.tolist()
         self._pattern_key = self._coupling_key = None
 
     def _state(self) -> np.ndarray:
@@ -617,7 +618,7 @@ class CoupledStepper:
 
     def _admit(self, ground: np.ndarray) -> None:
         """Bring in the components a ground sample (3, G, k) loads that the part lacks."""
-        if not self._lacking.size:
+        if not any(ground[:, j::3].any() for j in self._lacking_list):      # (input g of a zone: direction g % 3)
             return
         by_direction = ground.reshape(3, -1, 3, ground.shape[-1]).any(axis=(0, 1, 3))       # (3,) x, y, z
         if by_direction[self._lacking].any():
@@ -628,6 +629,8 @@ class CoupledStepper:
     def _ground(self, acc, vel, disp) -> np.ndarray:
         """The ground sample (3, G, k) of a step from its three quantities."""
         G, k = self.inverse.n_inputs, self.k
+        if np.shape(acc) == np.shape(vel) == np.shape(disp) and np.shape(acc) in ((G,), (G, k)):
+            return np.array((acc, vel, disp), dtype=float).reshape(3, G, k)
         ground = np.empty((3, G, k))
         for q, g in enumerate((acc, vel, disp)):
             g = np.asarray(g, dtype=float)

@@ -13,6 +13,8 @@ Interface after scipy.integrate's OdeSolver: the stepper keeps ``t``, ``n_steps`
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +38,7 @@ class NewmarkCoefficients:
             raise ValueError(f"Newmark parameters beta={self.beta}, gamma={self.gamma} are not "
                              "unconditionally stable (need gamma >= 1/2, beta >= (1/2 + gamma)^2 / 4)")
 
-    @property
+    @functools.cached_property
     def a(self) -> tuple[float, ...]:
         b, g, dt = self.beta, self.gamma, self.dt
         return (1 / (b * dt**2), g / (b * dt), 1 / (b * dt), 1 / (2 * b) - 1, g / b - 1, dt / 2 * (g / b - 2))
