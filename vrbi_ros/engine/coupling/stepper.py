@@ -320,12 +320,12 @@ class _Pattern:
     unique : the wheels share no DOF (scatters may use plain fancy indexing)
     mask : (C, nw, 1, 10) 1 / 0 for free / fixed contact DOFs, or None if all are free
     coupling : the vehicles and wheels the interface matrix couples
-    block : (C nw, P1 nw) for each wheel j, the blocks K_bar^-1[DOFs of j, DOFs of the wheels
-        of the vehicles j couples to] (flat index into the inverse's blocks; padding: a zero block)
+    block : (C P2, nw) for each vehicle c and each of the P2 wheels j it couples to, the blocks
+        K_bar^-1[DOFs of j, DOFs of c's wheels] (flat index into the inverse's blocks; padding: a
+        zero block, or any for a padding pair, whose entries go to the trash entry)
     window : the :class:`Window` holding the wheels' DOFs (None: solve on all rows)
     window_rows : (C nw 10,) the rows of the wheels' contact DOFs in the window
-    columns : (C nw, 10, P1 nw 10) those blocks gathered, K_bar^-1[DOFs of j, DOFs of the
-        wheels of the vehicles j couples to] (built on first use: :meth:`CoupledStepper.interface_matrix`)
+    columns : (C P2, 10, nw 10) those blocks gathered (built on first use: :meth:`CoupledStepper._interface_blocks`)
     """
 
     rows: np.ndarray
@@ -572,6 +572,8 @@ class CoupledStepper:
         block = np.empty(cp.pairs.shape, dtype=np.int64)                        # (j, slot w) into the blocks
         kernels.pattern_blocks(e, int(inv.elements[0]), int(inv.band), inv.rep, inv.significant.shape[1], slot,
                                cp.pairs, cp.padding, block)
+        # by vehicle c and the wheels j it couples to: K_bar^-1[j, wheels of c] (C P2, nw)
+        block = block.reshape(C * nw, -1, nw)[cp.pair_wheel, cp.pair_slot].reshape(-1, nw)
         window = self._pattern_cache.window if self._pattern_key is not None else None
         first, last = (rows.min(), rows.max()) if mask is None else (rows[live].min(), rows[live].max())
         if window is None or not window.t0 <= first <= last < window.t1:
@@ -773,19 +775,19 @@ class CoupledStepper:
 
     def _interface_blocks(self, pat: _Pattern, W: np.ndarray, N: np.ndarray) -> np.ndarray:
         """The coupled (vehicle c, wheel j) blocks of W^T K_bar^-1 U, transposed:
-        (C, P2 nk, nc) = N_j K_bar^-1[j, wheels of c] W_c for c's P2 wheels j.  First
-        N_j K_bar^-1[j, wheels of all vehicles j couples to] for every wheel j at once, then
-        the rows each vehicle needs, times that vehicle's W (one product per vehicle)."""
-        nW, nk, cp = N.shape[0] * N.shape[1], self.nk, pat.coupling
+        (C, P2 nk, nc) = N_j K_bar^-1[j, wheels of c] W_c for c's P2 wheels j: the inverse's
+        blocks gathered by vehicle and coupled wheel (:attr:`_Pattern.block`), times the wheel's
+        N, then the rows of each vehicle times its W (one product per vehicle)."""
+        C, nk, cp = W.shape[0], self.nk, pat.coupling
         if pat.columns is None:
             pat.columns = self._gather_columns(pat)
-        Y = N.reshape(nW, nk, 10) @ pat.columns                              # (C nw, nk, P1 nw 10)
-        Y = Y.reshape(nW, nk, -1, W.shape[1])[cp.pair_wheel, :, cp.pair_slot]  # (C, P2, nk, nw 10)
-        return Y.reshape(W.shape[0], -1, W.shape[1]) @ W
+        Nj = N.reshape(-1, nk, 10)[cp.pair_wheel.ravel()]                   # (C P2, nk, 10)
+        Y = Nj @ pat.columns                                                  # (C P2, nk, nw 10)
+        return Y.reshape(C, -1, W.shape[1]) @ W
 
     def _gather_columns(self, pat: _Pattern) -> np.ndarray:
-        """The inverse blocks ``pat.block`` (C nw, P1 nw) of a pattern gathered (its
-        :attr:`_Pattern.columns`, (C nw, 10, P1 nw 10)).  The pattern takes over the array of
+        """The inverse blocks ``pat.block`` (C P2, nw) of a pattern gathered (its
+        :attr:`_Pattern.columns`, (C P2, 10, nw 10)).  The pattern takes over the array of
         the pattern gathered before when the shapes fit (that one gives it up), and only the
         blocks that changed are written into it (the pairs of wheels that stayed on their
         elements keep theirs; :func:`~.kernels.gather_blocks`): the same values as a full gather."""
