@@ -29,8 +29,8 @@ from vrbi_ros.engine.threads import engine_threads
 
 #: the per-step split of :func:`one_run`: (owner, function, phase)
 PHASES = [(stepper_mod.CoupledStepper, "step", "coupled_step"),
-          (simulate_mod.Simulation, "contact_forces", "contact_forces"),
-          (simulate_mod.safety.ContactForceFilter, "step", "contact_forces")]
+          (simulate_mod.kernels, "contact_forces", "contact_forces"),       # the wheel forces, then
+          (simulate_mod.kernels, "filter_yq", "contact_forces")]            # their filter and YQ
 
 
 class Timers:
