@@ -110,9 +110,13 @@ def test_step_by_step_equals_batch(excitation):
     general = Simulation(sc)
     general._recorder = lambda out: None
     general = general.run()
+    rowless = Simulation(sc)                        # the output rows lost on the way: the general path
+    rowless._output_rows = lambda: None if rowless.step_index > 20 else Simulation._output_rows(rowless)
+    rowless = rowless.run()
     for name, values in got.items():
         np.testing.assert_array_equal(np.array(values), getattr(batch, name), err_msg=name)
         np.testing.assert_array_equal(getattr(general, name), getattr(batch, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(rowless, name), getattr(batch, name), err_msg=name)
     assert np.abs(batch.midspan_acceleration).max() > 0 and np.abs(batch.abutment_kink).max() > 0
 
 

@@ -452,6 +452,10 @@ class Simulation:
                                       float(o["bv"]), o["kink"], o["reg"])
                 return StepResult(self.step_index, self.step_index * self.dt, o["V"], o["H"], o["x"], o["yq"],
                                   o["syq"], o["lvl"], bridge, o["Vf"], o["Hf"])
+        return self._general_result(acc, disp, initial=initial)
+
+    def _general_result(self, acc, disp, *, initial: bool = False) -> StepResult:
+        """:meth:`_result` computed result by result (any run; the recorder's reference)."""
         V, H = self.contact_forces()
         V0, H0 = V[0], H[0]
         if initial or not self.force_filter.enabled:
@@ -644,7 +648,7 @@ class Simulation:
         def record(i: int, acc, disp) -> None:
             rows = self._output_rows()                      # (rebuilt when the stepped part changes)
             if rows is None:
-                self._store(out, i, self._result(acc, disp))
+                self._store(out, i, self._general_result(acc, disp))
                 return
             qw = [np.ascontiguousarray(x) for x in st._qw]
             kernels.contact_forces(st._Q, *qw, free, cdofs, a0, a1, *car._force_maps, car._weight_forces, gravity, F)
