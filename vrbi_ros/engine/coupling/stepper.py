@@ -561,7 +561,7 @@ class CoupledStepper:
         e = np.ascontiguousarray(e, dtype=np.int64)
         rows, live = np.empty(nW * 10, dtype=np.int64), np.empty(nW * 10, dtype=bool)
         slot, coupled = np.empty((nW, nW), dtype=np.int64), np.empty((nW, C), dtype=bool)
-        # K_bar^-1[DOFs of wheel j, DOFs of wheel i] = blocks[band + e_i - e_j, e_j] (slot: band + e_i - e_j)
+        # K_bar^-1[DOFs of wheel j, DOFs of wheel i] = blocks[band + e_i - e_j, rep[e_j]] (slot: band + e_i - e_j)
         all_live, unique = kernels.pattern_rows(e, self._ecd, part.index, int(inv.elements[0]), int(inv.band),
                                                 inv.rep, inv.significant, rows, live, slot, coupled)
         mask = None if all_live else live.reshape(C, nw, 1, 10).astype(float)
