@@ -291,20 +291,14 @@ class StructureInverse:
 class _Coupling:
     """Which vehicles and wheels the interface matrix couples (for one set of significant pairs).
 
-    pairs : (C nw, P1 nw) for each column wheel j, the flat index j (C nw) + i of the wheels i
-        of the P1 vehicles it couples to
-    padding : (C nw, P1 nw) the padding among them (a wheel coupling to fewer vehicles)
-    pair_wheel, pair_slot : (C, P2) for each vehicle c, the wheels j it couples to and c's
-        slot among j's vehicles (padding: any, its blocks go to the trash entry)
+    pair_wheel : (C, P2) for each vehicle c, the wheels j it couples to (padding, for a vehicle
+        coupling to fewer wheels: any, its blocks go to the trash entry)
     kl, ku, positions, diagonal : banded storage of the interface matrix (LAPACK dgbsv):
         flat positions of its blocks (C, P2, nk, nc) and of its diagonal in a Fortran-ordered
         (2 kl + ku + 1, C nc) array plus one trash entry (for the padding pairs)
     """
 
-    pairs: np.ndarray
-    padding: np.ndarray
     pair_wheel: np.ndarray
-    pair_slot: np.ndarray
     kl: int
     ku: int
     positions: np.ndarray
@@ -321,8 +315,8 @@ class _Pattern:
     mask : (C, nw, 1, 10) 1 / 0 for free / fixed contact DOFs, or None if all are free
     coupling : the vehicles and wheels the interface matrix couples
     block : (C P2, nw) for each vehicle c and each of the P2 wheels j it couples to, the blocks
-        K_bar^-1[DOFs of j, DOFs of c's wheels] (flat index into the inverse's blocks; padding: a
-        zero block, or any for a padding pair, whose entries go to the trash entry)
+        K_bar^-1[DOFs of j, DOFs of c's wheels] (flat index into the inverse's blocks: a zero block
+        for a pair out of the band; any for a padding pair, whose entries go to the trash entry)
     window : the :class:`Window` holding the wheels' DOFs (None: solve on all rows)
     window_rows : (C nw 10,) the rows of the wheels' contact DOFs in the window
     columns : (C P2, 10, nw 10) those blocks gathered (built on first use: :meth:`CoupledStepper._interface_blocks`)
@@ -473,8 +467,7 @@ class CoupledStepper:
             full[:, self._part.dofs] = self._state().reshape(3, self._part.n, -1)
             buffers[0, :3 * part.n] = full[:, part.dofs].reshape(3 * part.n, -1)
         self._part, self._buffers, self._current = part, buffers, 0
-        self._lacking = np.flatnonzero([not self.inverse.loads[j] <= part.components for j in range(3)])
-        self._lacking_list = self._lacking.tolist()
+        self._lacking = [j for j in range(3) if not self.inverse.loads[j] <= part.components]
         self._pattern_key = self._coupling_key = None
 
     def _state(self) -> np.ndarray:
@@ -569,11 +562,8 @@ class CoupledStepper:
         if ckey != self._coupling_key:
             self._coupling, self._coupling_key = self._couple(coupled), ckey
         cp = self._coupling
-        block = np.empty(cp.pairs.shape, dtype=np.int64)                        # (j, slot w) into the blocks
-        kernels.pattern_blocks(e, int(inv.elements[0]), int(inv.band), inv.rep, inv.significant.shape[1], slot,
-                               cp.pairs, cp.padding, block)
-        # by vehicle c and the wheels j it couples to: K_bar^-1[j, wheels of c] (C P2, nw)
-        block = block.reshape(C * nw, -1, nw)[cp.pair_wheel, cp.pair_slot].reshape(-1, nw)
+        block = np.empty((cp.pair_wheel.size, nw), dtype=np.int64)             # (c P2 + s, w) into the blocks
+        kernels.pattern_blocks(e, int(inv.elements[0]), inv.rep, inv.significant.shape[1], slot, cp.pair_wheel, block)
         window = self._pattern_cache.window if self._pattern_key is not None else None
         first, last = (rows.min(), rows.max()) if mask is None else (rows[live].min(), rows[live].max())
         if window is None or not window.t0 <= first <= last < window.t1:
@@ -593,19 +583,14 @@ class CoupledStepper:
         P1 = int(count.max())
         cars = np.argsort(~coupled, axis=1, kind="stable")[:, :P1]            # coupled vehicles first
         real1 = np.arange(P1)[None, :] < count[:, None]                       # (j, P1)
-        wheels = (cars[:, :, None] * nw + np.arange(nw)).reshape(nW, -1)         # (j, slot w)
-        padding = ~np.repeat(real1, nw, axis=1)
-        # for each vehicle c: the wheels j it couples to, and c's slot among j's vehicles
+        # for each vehicle c: the wheels j it couples to
         jj, ss = np.nonzero(real1)
         pairs = np.zeros((C, nW), dtype=bool)
-        slot_of = np.zeros((C, nW), dtype=int)
         pairs[cars[jj, ss], jj] = True
-        slot_of[cars[jj, ss], jj] = ss
         count2 = pairs.sum(axis=1)
         P2 = int(count2.max())
-        pair_wheel = np.argsort(~pairs, axis=1, kind="stable")[:, :P2]
+        pair_wheel = np.ascontiguousarray(np.argsort(~pairs, axis=1, kind="stable")[:, :P2])   # (as kernels take it)
         real2 = np.arange(P2)[None, :] < count2[:, None]
-        pair_slot = np.take_along_axis(slot_of, pair_wheel, axis=1)
         # banded storage: S[r, c] at ab[kl + ku + r - c, c] (Fortran order, leading dimension 2 kl + ku + 1)
         n = C * nc
         row = (np.arange(C)[:, None] * nc + np.arange(nc))[:, None, None, :]     # (C, 1, 1, nc)
@@ -615,17 +600,14 @@ class CoupledStepper:
         kl, ku = int(max(0, offset.max())), int(max(0, -offset.min()))
         ld = 2 * kl + ku + 1
         positions = np.where(real4, col * ld + kl + ku + row - col, ld * n).ravel()
-        return _Coupling(np.arange(nW)[:, None] * nW + wheels, padding, pair_wheel, pair_slot, kl, ku, positions,
-                         np.arange(n) * ld + kl + ku)
+        return _Coupling(pair_wheel, kl, ku, positions, np.arange(n) * ld + kl + ku)
 
     def _admit(self, ground: np.ndarray) -> None:
         """Bring in the components a ground sample (3, G, k) loads that the part lacks."""
-        if not any(ground[:, j::3].any() for j in self._lacking_list):      # (input g of a zone: direction g % 3)
+        if not any(ground[:, j::3].any() for j in self._lacking):           # (input g of a zone: direction g % 3)
             return
-        by_direction = ground.reshape(3, -1, 3, ground.shape[-1]).any(axis=(0, 1, 3))       # (3,) x, y, z
-        if by_direction[self._lacking].any():
-            moving = np.flatnonzero(by_direction)
-            self._use_part(self.inverse.part(np.union1d(np.setdiff1d(np.arange(3), self._lacking), moving)))
+        moving = np.flatnonzero(ground.reshape(3, -1, 3, ground.shape[-1]).any(axis=(0, 1, 3)))   # x, y, z
+        self._use_part(self.inverse.part(np.union1d(np.setdiff1d(np.arange(3), self._lacking), moving)))
 
     # ------------------------------------------------------------------ stepping
     def _ground(self, acc, vel, disp) -> np.ndarray:

@@ -165,18 +165,15 @@ def checked(name: str, fn, spec: list):
     per kernel, its tests written out argument by argument (about 0.1 us per array; a loop over
     the specification cost about twice as much)."""
     import numpy as np
-    lines, env = [], {"fn": fn, "np": np, "ndarray": np.ndarray, "wrong": None}
+    lines, env = [], {"fn": fn, "np": np, "ndarray": np.ndarray}
     for i, s in enumerate(spec):
         a = f"a{i}"
         if s[0] != "scalar":
             env[f"D{i}"] = np.dtype(s[0])
             test = f"type({a}) is ndarray and ({a}.dtype is D{i} or {a}.dtype == D{i}) and {a}.ndim == {int(s[1])}"
             if s[2] in ("C", "F"):
-                test += f" and {a}.flags.{'c' if s[2] == 'C' else 'f'}_contiguous"
-            if s[2] in ("C", "F"):
-                expected = f"{np.dtype(s[0])}, {int(s[1])}-d, {s[2]}"
-            else:
-                expected = f"{np.dtype(s[0])}, {int(s[1])}-d, A"
+                test += f" and {a}.flags.{s[2].lower()}_contiguous"
+            expected = f"{np.dtype(s[0])}, {int(s[1])}-d, {s[2]}"
             lines.append(f"    if not ({test}):\n        raise wrong({i}, {a}, {expected!r})")
         elif "int" in s[1]:
             lines.append(f"    if isinstance({a}, (bool, np.bool_)) or not isinstance({a}, (int, np.integer)):\n"

@@ -324,18 +324,19 @@ def pattern_rows(e, ecd, index, e0, band, rep, significant, rows, live, slot, co
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
-def pattern_blocks(e, e0, band, rep, n_rep, slot, pairs, padding, block):
-    """block (C nw, P) = (2 band + 1 if padding else slot.flat[pairs]) n_rep + rep[e_j - e0]:
-    the inverse's (flat) block of every coupled wheel pair (``CoupledStepper._pattern``; rep:
-    which of the n_rep stored elements holds each element's blocks)."""
+def pattern_blocks(e, e0, rep, n_rep, slot, pair_wheel, block):
+    """block (C P2, nw) = slot[j, c nw + w] n_rep + rep[e_j - e0] for each vehicle c, each wheel
+    j = pair_wheel[c, s] it couples to and each wheel w of c: the inverse's (flat) block
+    K_bar^-1[DOFs of j, DOFs of wheel w of c] (``CoupledStepper._pattern``; rep: which of the
+    n_rep stored elements holds each element's blocks)."""
     nw = e.shape[1]
-    nW = slot.shape[0]
-    for j in range(block.shape[0]):
-        rj = rep[e[j // nw, j % nw] - e0]
-        for s in range(block.shape[1]):
-            p = pairs[j, s]
-            d = 2 * band + 1 if padding[j, s] else slot[p // nW, p % nW]
-            block[j, s] = d * n_rep + rj
+    C, P2 = pair_wheel.shape
+    for c in range(C):
+        for s in range(P2):
+            j = pair_wheel[c, s]
+            rj = rep[e[j // nw, j % nw] - e0]
+            for w in range(nw):
+                block[c * P2 + s, w] = slot[j, c * nw + w] * n_rep + rj
 
 
 @njit(cache=True, boundscheck=False, nogil=True)
@@ -538,8 +539,7 @@ def compile_all() -> float:
                  np.zeros((2, 1), dtype=np.bool_),
                  np.zeros(10, dtype=np.int64), np.zeros(10, dtype=np.bool_), np.zeros((1, 1), dtype=np.int64),
                  np.zeros((1, 1), dtype=np.bool_))
-    pattern_blocks(e2, 0, 0, i64, 1, np.zeros((1, 1), dtype=np.int64), e2, np.zeros((1, 1), dtype=np.bool_),
-                   e2.copy())
+    pattern_blocks(e2, 0, i64, 1, np.zeros((1, 1), dtype=np.int64), e2, e2.copy())
     gather_blocks(np.zeros((1, 10, 10)), np.zeros(1, dtype=np.bool_), e2, e2, np.zeros((1, 10, 10)), True)
     u32 = np.zeros(2, dtype=np.uint32)
     bridge_outputs(np.zeros((3, 1)), 1, 1.0, i64, i64, np.zeros(8, dtype=np.int64), u32, u32[:1], np.zeros(1),

@@ -14,7 +14,6 @@ Interface after scipy.integrate's OdeSolver: the stepper keeps ``t``, ``n_steps`
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass
 
 import numpy as np

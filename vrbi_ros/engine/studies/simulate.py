@@ -398,11 +398,16 @@ class Simulation:
         time: each the zones' (4, 3), or (3,) when the excitation is uniform (every zone
         alike); default: the scenario's own motion.  Returns that step's results (column 0
         for superposition runs: gravity only)."""
+        acc, vel, disp = self._advance_balanced(ground)
+        return self._result(acc, disp)
+
+    def _advance_balanced(self, ground=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_advance`, then the energy balance's update (runs with energy=True)."""
         acc, vel, disp = self._advance(ground)
         if self.energy is not None:
             self.energy.update(self.system.seismic_force(*(np.asarray(g, dtype=float).reshape(-1)
                                                            for g in (acc, vel, disp))))
-        return self._result(acc, disp)
+        return acc, vel, disp
 
     def _advance(self, ground=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step the coupled system once; returns the ground sample (acc, vel, disp) used."""
@@ -588,10 +593,7 @@ class Simulation:
             if record is None:
                 self._store(out, i, self.step())
             else:
-                acc, vel, disp = self._advance()
-                if self.energy is not None:
-                    self.energy.update(self.system.seismic_force(*(np.asarray(g, dtype=float).reshape(-1)
-                                                                   for g in (acc, vel, disp))))
+                acc, _, disp = self._advance_balanced()
                 record(i, acc, disp)
             if energy is not None:
                 energy[i] = list(self.energy.values().values())
